@@ -1,0 +1,250 @@
+"""Combining the offset field with the medial-axis cut, and marching cubes.
+
+The cut (paper Section 5.3, last paragraph): every medial voxel inside the
+offset is set outside, to ``+h/2``. Slit pieces that do not reach the outside,
+and any other pocket of outside not connected to the grid border, are filled
+back in, so the result is a single shell with no internal voids.
+
+Marching cubes joins the two sides of a cell face (or of a cell) whose inside
+corners touch only diagonally; across a slit that is a tunnel through the cut.
+Stair-connect removes such steps inside the medial layer; where the slit meets
+the rest of the outside (its mouth, its ends) they can still occur, so every
+cell touching a slit is made *well-composed* (Latecki, "3D well-composed
+pictures", 1997): a diagonal-only pair of inside corners gets one of them
+turned into slit (the one farther from the part, never nearer than the clamp
+minus a voxel) or, where that is not allowed, the slit corners of that cell
+are given back to the steel. Then the topology of the output is that of the
+6-connected voxel sets, with no ambiguity left to marching cubes.
+
+Finally the inside face-neighbours of slit voxels are raised to no less than
+``-1.4 h``, so that along every grid edge marching cubes puts the slit wall
+about ``h/4`` from the slit voxel: the two walls of a slit lie half a voxel
+apart.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+from scipy import ndimage
+
+from .grid import VoxelGrid
+
+SLIT_VALUE_VOXELS = 0.5
+SLIT_NEIGHBOUR_VOXELS = -1.4
+
+
+class CutField(NamedTuple):
+    """The field handed to marching cubes.
+
+    Attributes
+    ----------
+    field : (nx, ny, nz) float32, mm
+        Negative inside the offset.
+    slit : (nx, ny, nz) bool
+        Voxels set outside by the cut (after the fill-back).
+    filled_voxels : int
+        Outside voxels not connected to the grid border that were filled back.
+    """
+
+    field: np.ndarray
+    slit: np.ndarray
+    filled_voxels: int
+
+
+def exterior_mask(outside: np.ndarray) -> np.ndarray:
+    """Outside nodes 6-connected to the grid border.
+
+    Parameters
+    ----------
+    outside : (nx, ny, nz) bool
+
+    Returns
+    -------
+    (nx, ny, nz) bool
+    """
+    labels, _ = ndimage.label(outside)
+    border = np.concatenate([labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(), labels[:, -1].ravel(),
+                             labels[:, :, 0].ravel(), labels[:, :, -1].ravel()])
+    keep = np.zeros(labels.max() + 1, bool)
+    keep[np.unique(border)] = True
+    keep[0] = False
+    return keep[labels]
+
+
+_CORNERS = np.array([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], dtype=np.int64)
+_FACES = np.array([[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]],
+                  dtype=np.int64)
+
+
+@njit(cache=True)
+def _well_compose(field, slit, offset, sdf, min_fill, slit_value, slit_steps, max_passes):
+    nx, ny, nz = field.shape
+    seen = np.zeros(field.shape, np.int32)
+    cube_in = np.empty(8, np.bool_)
+    ci = np.empty(8, np.int64)
+    cj = np.empty(8, np.int64)
+    ck = np.empty(8, np.int64)
+    changes = 0
+    for stamp in range(1, max_passes + 1):
+        todo = np.argwhere(slit)
+        changed = 0
+        for t in range(todo.shape[0]):
+            for c in range(8):
+                i = todo[t, 0] - _CORNERS[c, 0]
+                j = todo[t, 1] - _CORNERS[c, 1]
+                k = todo[t, 2] - _CORNERS[c, 2]
+                if i < 0 or j < 0 or k < 0 or i + 1 >= nx or j + 1 >= ny or k + 1 >= nz:
+                    continue
+                if seen[i, j, k] == stamp:
+                    continue
+                seen[i, j, k] = stamp
+                n_in = 0
+                any_slit = False
+                for q in range(8):
+                    ci[q] = i + _CORNERS[q, 0]
+                    cj[q] = j + _CORNERS[q, 1]
+                    ck[q] = k + _CORNERS[q, 2]
+                    cube_in[q] = field[ci[q], cj[q], ck[q]] < 0
+                    if cube_in[q]:
+                        n_in += 1
+                    if slit[ci[q], cj[q], ck[q]]:
+                        any_slit = True
+                if not any_slit or n_in == 0 or n_in == 8:
+                    continue
+                grow = -1
+                critical = False
+                for f in range(6):
+                    a, b, c2, d = _FACES[f, 0], _FACES[f, 1], _FACES[f, 2], _FACES[f, 3]
+                    if cube_in[a] == cube_in[c2] and cube_in[b] == cube_in[d] and cube_in[a] != cube_in[b]:
+                        p, q = (a, c2) if cube_in[a] else (b, d)
+                        o1, o2 = (b, d) if cube_in[a] else (a, c2)
+                        s1 = slit[ci[o1], cj[o1], ck[o1]]
+                        s2 = slit[ci[o2], cj[o2], ck[o2]]
+                        if not (s1 or s2) or (s1 and s2 and not slit_steps):
+                            continue
+                        critical = True
+                        grow = p if sdf[ci[p], cj[p], ck[p]] >= sdf[ci[q], cj[q], ck[q]] else q
+                        break
+                if not critical and (n_in == 2 or n_in == 6):
+                    n_slit = 0
+                    for q in range(8):
+                        if not cube_in[q] and slit[ci[q], cj[q], ck[q]]:
+                            n_slit += 1
+                    mixed = n_slit < 8 - n_in
+                    if mixed or slit_steps:
+                        for q in range(4):
+                            if cube_in[q] == cube_in[7 - q] and cube_in[q] == (n_in == 2):
+                                critical = True
+                                if n_in == 2:
+                                    far = sdf[ci[q], cj[q], ck[q]] >= sdf[ci[7 - q], cj[7 - q], ck[7 - q]]
+                                    grow = q if far else 7 - q
+                                else:
+                                    grow = q ^ 4
+                                break
+                if not critical:
+                    continue
+                g = grow
+                if sdf[ci[g], cj[g], ck[g]] >= min_fill and offset[ci[g], cj[g], ck[g]] < slit_value:
+                    field[ci[g], cj[g], ck[g]] = slit_value
+                    slit[ci[g], cj[g], ck[g]] = True
+                else:
+                    for q in range(8):
+                        if slit[ci[q], cj[q], ck[q]]:
+                            slit[ci[q], cj[q], ck[q]] = False
+                            field[ci[q], cj[q], ck[q]] = min(offset[ci[q], cj[q], ck[q]], -slit_value)
+                changed += 1
+        changes += changed
+        if changed == 0:
+            break
+    return changes
+
+
+def cut_offset_field(offset: np.ndarray, medial: np.ndarray | None, voxel_size: float,
+                     part_sdf: np.ndarray | None = None, min_fill: float = 0.0,
+                     slit_steps: bool = True) -> CutField:
+    """Apply the medial-axis slits, make the cells at the slits well-composed, and fill internal voids.
+
+    Parameters
+    ----------
+    offset : (nx, ny, nz) float32, mm
+        Signed offset field (union of spheres and part), negative inside.
+    medial : (nx, ny, nz) bool or None
+        Medial voxels; None for no cut.
+    voxel_size : float, mm
+    part_sdf : (nx, ny, nz) float32, mm, optional
+        Signed distance of the part: decides which voxel a repair turns into
+        slit (the farther one); required with ``medial``.
+    min_fill : float, mm
+        No voxel nearer the part than this is turned into slit.
+    slit_steps : bool
+        Also repair cells whose outside corners are all slit (steps inside
+        the medial layer, which stair-connect otherwise leaves none of);
+        False together with stair-connect off leaves them, for experiments.
+
+    Returns
+    -------
+    CutField
+    """
+    h = np.float32(voxel_size)
+    field = np.array(offset, dtype=np.float32, copy=True)
+    slit = np.zeros(field.shape, bool) if medial is None else (medial & (field < h * SLIT_VALUE_VOXELS))
+    field[slit] = h * SLIT_VALUE_VOXELS
+    outside = field > 0
+    exterior = exterior_mask(outside)
+    trapped = outside & ~exterior
+    filled = int(trapped.sum())
+    if filled:
+        field[trapped] = np.minimum(np.asarray(offset, dtype=np.float32)[trapped], -h * 0.5)
+        slit &= exterior
+    if slit.any():
+        _well_compose(field, slit, np.asarray(offset, dtype=np.float32), np.asarray(part_sdf, dtype=np.float32),
+                      np.float32(min_fill), h * np.float32(SLIT_VALUE_VOXELS), bool(slit_steps), 16)
+        outside = field > 0
+        trapped = outside & ~exterior_mask(outside)
+        if trapped.any():
+            filled += int(trapped.sum())
+            field[trapped] = np.minimum(np.asarray(offset, dtype=np.float32)[trapped], -h * 0.5)
+            slit &= ~trapped
+        neighbour = ndimage.binary_dilation(slit, ndimage.generate_binary_structure(3, 1)) & ~slit & (field < 0)
+        field[neighbour] = np.maximum(field[neighbour], h * SLIT_NEIGHBOUR_VOXELS)
+    return CutField(field, slit, filled)
+
+
+def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid):
+    """Zero level set of a field as an outward-oriented mesh in world millimetres.
+
+    Parameters
+    ----------
+    field : (nx, ny, nz) float32, mm
+        Negative inside; positive on the grid border.
+    grid : VoxelGrid
+
+    Returns
+    -------
+    vertices : (n, 3) float64, mm
+    faces : (m, 3) int64
+        Counter-clockwise seen from outside.
+
+    Raises
+    ------
+    RuntimeError
+        When the field has no zero crossing.
+    """
+    from skimage.measure import marching_cubes
+
+    inside = field < 0
+    if not inside.any() or inside.all():
+        raise RuntimeError("No surface found: the offset field does not change sign on the grid")
+    h = grid.voxel_size
+    verts, faces, _, _ = marching_cubes(field, level=0.0, spacing=(h, h, h), gradient_direction="ascent",
+                                        method="lewiner", allow_degenerate=False)
+    vertices = verts.astype(np.float64) + grid.origin_array
+    faces = faces.astype(np.int64)
+    tri = vertices[faces]
+    signed = np.einsum("ij,ij->", tri[:, 0] - tri[0, 0], np.cross(tri[:, 1] - tri[0, 0], tri[:, 2] - tri[0, 0]))
+    if signed < 0:
+        faces = faces[:, ::-1].copy()
+    return vertices, faces

@@ -1,0 +1,198 @@
+"""Separable lower envelopes of parabolas (Felzenszwalb & Huttenlocher).
+
+For values ``f`` given at positions ``p`` on a line, the transform is
+``g(x) = min_k (x - p_k)² + f_k`` at every integer node ``x``, together with
+the label of the minimising parabola. Applied along x, y and z in turn it
+gives exact Euclidean distance transforms (``f = 0`` at seeds) and exact power
+transforms ``min_i |x - c_i|² - r_i²`` of sphere sets, in O(nodes) whatever
+the radii (Felzenszwalb & Huttenlocher, "Distance transforms of sampled
+functions", Theory of Computing 8, 2012, doi:10.4086/toc.2012.v008a019).
+
+Positions need not be integers: a first pass may take parabolas with real
+vertices, which is how sphere centres that lie on grid lines but between nodes
+enter exactly. All quantities here are in voxel units.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True)
+def _envelope(pos, val, lab, m, n, out_val, out_lab, vtx, z):
+    """Lower envelope of ``m`` parabolas (sorted ``pos``) sampled at nodes 0..n-1."""
+    k = -1
+    for q in range(m):
+        fq = val[q] + pos[q] * pos[q]
+        placed = False
+        while k >= 0:
+            v = vtx[k]
+            if pos[q] == pos[v]:
+                if val[q] >= val[v]:
+                    placed = True
+                    break
+                k -= 1
+                continue
+            s = (fq - (val[v] + pos[v] * pos[v])) / (2.0 * (pos[q] - pos[v]))
+            if s <= z[k]:
+                k -= 1
+                continue
+            k += 1
+            vtx[k] = q
+            z[k] = s
+            z[k + 1] = np.inf
+            placed = True
+            break
+        if not placed:
+            k = 0
+            vtx[0] = q
+            z[0] = -np.inf
+            z[1] = np.inf
+    if k < 0:
+        for x in range(n):
+            out_val[x] = np.inf
+            out_lab[x] = -1
+        return
+    j = 0
+    for x in range(n):
+        while z[j + 1] < x:
+            j += 1
+        v = vtx[j]
+        d = x - pos[v]
+        out_val[x] = d * d + val[v]
+        out_lab[x] = lab[v]
+
+
+@njit(cache=True, parallel=True)
+def _grid_pass(values, labels):
+    """Transform along the last axis of (a, b, n) arrays, in place."""
+    na, nb, n = values.shape
+    for i in prange(na):
+        pos = np.empty(n)
+        val = np.empty(n)
+        lab = np.empty(n, np.int64)
+        out_val = np.empty(n)
+        out_lab = np.empty(n, np.int64)
+        vtx = np.empty(n, np.int64)
+        z = np.empty(n + 1)
+        for j in range(nb):
+            m = 0
+            for x in range(n):
+                f = values[i, j, x]
+                if f < np.inf:
+                    pos[m] = x
+                    val[m] = f
+                    lab[m] = labels[i, j, x]
+                    m += 1
+            if m == 0:
+                continue
+            _envelope(pos, val, lab, m, n, out_val, out_lab, vtx, z)
+            for x in range(n):
+                values[i, j, x] = out_val[x]
+                labels[i, j, x] = out_lab[x]
+
+
+def transform_axis(values: np.ndarray, labels: np.ndarray, axis: int) -> None:
+    """One separable pass along ``axis``, in place.
+
+    Parameters
+    ----------
+    values : (nx, ny, nz) float32 or float64
+        ``f`` at the nodes, ``inf`` where no parabola starts; overwritten by ``g``.
+    labels : (nx, ny, nz) int32 or int64
+        Label of the parabola each value came from; overwritten likewise.
+    axis : {0, 1, 2}
+    """
+    order = [a for a in range(3) if a != axis] + [axis]
+    _grid_pass(values.transpose(order), labels.transpose(order))
+
+
+@njit(cache=True, parallel=True)
+def _line_pass(line_a, line_b, pos, val, lab, starts, n, values, labels):
+    for s in prange(starts.shape[0] - 1):
+        lo = starts[s]
+        hi = starts[s + 1]
+        m = hi - lo
+        out_val = np.empty(n)
+        out_lab = np.empty(n, np.int64)
+        vtx = np.empty(m, np.int64)
+        z = np.empty(m + 1)
+        _envelope(pos[lo:hi], val[lo:hi], lab[lo:hi], m, n, out_val, out_lab, vtx, z)
+        a = line_a[lo]
+        b = line_b[lo]
+        for x in range(n):
+            values[a, b, x] = out_val[x]
+            labels[a, b, x] = out_lab[x]
+
+
+def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, dtype=np.float32):
+    """First pass for parabolas whose vertices lie on grid lines, between nodes.
+
+    Parameters
+    ----------
+    shape : (3,) int
+        Grid shape.
+    axis : {0, 1, 2}
+        Direction of the lines.
+    line_index : (m, 2) int
+        Node indices of each parabola's line along the two other axes, in
+        increasing axis order.
+    positions : (m,) float
+        Vertex positions along ``axis``, in voxel units.
+    values : (m,) float
+        Vertex heights (for spheres ``-r²`` in voxel units²).
+    labels : (m,) int
+        Labels carried along.
+
+    Returns
+    -------
+    values : (nx, ny, nz) ndarray of ``dtype``
+        ``min_k (x - p_k)² + f_k`` on lines that hold parabolas, ``inf`` elsewhere.
+    labels : (nx, ny, nz) int32
+        Label of the minimising parabola, -1 where none.
+    """
+    shape = tuple(int(s) for s in shape)
+    others = [a for a in range(3) if a != axis]
+    view_shape = (shape[others[0]], shape[others[1]], shape[axis])
+    out_values = np.full(view_shape, np.inf, dtype=dtype)
+    out_labels = np.full(view_shape, -1, dtype=np.int32)
+    line_index = np.asarray(line_index, dtype=np.int64).reshape(-1, 2)
+    if line_index.shape[0]:
+        key = line_index[:, 0] * view_shape[1] + line_index[:, 1]
+        order = np.lexsort((np.asarray(positions), key))
+        key = key[order]
+        starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1], True])
+        _line_pass(line_index[order, 0], line_index[order, 1],
+                   np.ascontiguousarray(np.asarray(positions, dtype=np.float64)[order]),
+                   np.ascontiguousarray(np.asarray(values, dtype=np.float64)[order]),
+                   np.ascontiguousarray(np.asarray(labels, dtype=np.int64)[order]),
+                   starts.astype(np.int64), view_shape[2], out_values, out_labels)
+    inverse = np.argsort(others + [axis])
+    return out_values.transpose(inverse), out_labels.transpose(inverse)
+
+
+def nearest_seed(seeds: np.ndarray) -> np.ndarray:
+    """Flat index of the nearest seed node (Euclidean, voxel metric) for every node.
+
+    Parameters
+    ----------
+    seeds : (nx, ny, nz) bool
+        At least one True.
+
+    Returns
+    -------
+    (nx, ny, nz) int32
+        C-order flat index of the nearest seed.
+
+    Examples
+    --------
+    >>> s = np.zeros((3, 1, 1), bool); s[0] = True
+    >>> nearest_seed(s).ravel()
+    array([0, 0, 0], dtype=int32)
+    """
+    values = np.where(seeds, np.float32(0), np.float32(np.inf))
+    labels = np.where(seeds, np.arange(seeds.size, dtype=np.int32).reshape(seeds.shape), np.int32(-1))
+    for axis in (2, 1, 0):
+        transform_axis(values, labels, axis)
+    return labels

@@ -1,0 +1,239 @@
+"""The outer medial axis of the part on the voxel grid (paper Section 5.2).
+
+1. The discrete Laplacian (unit spacing) of the outside distance in voxel
+   units. On a ridge between parallel walls or on the bisector of a 90°
+   concave corner it reads about -2 (-1 on each of two voxels when the ridge
+   falls between them); smooth concave curvature of radius ρ reads only about
+   ``-h/ρ``, so bores and gentle fillets are left alone by the default
+   threshold of -0.5 (Xia et al., after the paper's reference [39]). A voxel
+   below the threshold counts, and so does a voxel below half of it next to
+   one that is (``ridge_voxels``), so a ridge drifting across the grid stays
+   one unbroken sheet.
+2. Three dilations, then three erosions (6-connected), to close small holes.
+3. The clamp: only voxels at least ``min_distance`` from the part are kept
+   (paper Figure 10d).
+4. *Stair-connect* (paper Figure 13): wherever two medial voxels touch only
+   along an edge, the step between them is filled, once for each pair of axes,
+   rising and falling (six directions), and likewise for corner-only contacts,
+   until no medial voxel is only edge- or corner-connected. Of the two voxels
+   that can fill a step, the one farther from the part is taken; a fill may
+   reach one voxel below the clamp, no nearer, and a step that cannot be
+   filled is cut instead (its voxel nearer the part is dropped). This runs after the clamp
+   (the paper clamps last) because the clamp's own edge would otherwise leave
+   new edge-only steps, and those open tunnels through the cut.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from scipy import ndimage
+
+
+def outside_laplacian(sdf: np.ndarray, voxel_size: float) -> np.ndarray:
+    """Seven-point Laplacian of the signed distance in voxel units.
+
+    Parameters
+    ----------
+    sdf : (nx, ny, nz) float, mm
+    voxel_size : float, mm
+
+    Returns
+    -------
+    (nx, ny, nz) float32
+        0 on the grid border.
+
+    Examples
+    --------
+    >>> x = np.abs(np.arange(-3, 4, dtype=float))[:, None, None] * np.ones((1, 3, 3))
+    >>> float(outside_laplacian(-x + 3, 1.0)[3, 1, 1])
+    -2.0
+    """
+    d = np.asarray(sdf, dtype=np.float32) / np.float32(voxel_size)
+    lap = np.zeros_like(d)
+    core = (slice(1, -1),) * 3
+    centre = d[core]
+    for axis in range(3):
+        lo = [slice(1, -1)] * 3
+        hi = [slice(1, -1)] * 3
+        lo[axis] = slice(0, -2)
+        hi[axis] = slice(2, None)
+        lap[core] += d[tuple(lo)] + d[tuple(hi)]
+    lap[core] -= 6.0 * centre
+    return lap
+
+
+def ridge_voxels(lap: np.ndarray, threshold: float) -> np.ndarray:
+    """Voxels on a ridge of the distance: below the threshold, or below half of it beside one that is.
+
+    A ridge that falls between two voxel centres splits its Laplacian between
+    them; where it drifts across the grid (a curved medial sheet) the share of
+    the weaker voxel alternates, and a plain threshold leaves every other voxel
+    out — a perforated sheet, and a tunnel through the cut at every hole. So a
+    voxel also counts when it reads below half the threshold and a
+    face-neighbour reads below the threshold (one step of hysteresis).
+    Isolated weak readings (smooth concave curvature) stay out.
+
+    Parameters
+    ----------
+    lap : (nx, ny, nz) float32
+        Laplacian in voxel units.
+    threshold : float
+        Negative.
+
+    Returns
+    -------
+    (nx, ny, nz) bool
+
+    Examples
+    --------
+    >>> lap = np.zeros((5, 1, 1), np.float32); lap[1:4, 0, 0] = (-1.0, -0.3, -0.2)
+    >>> ridge_voxels(lap, -0.5).ravel()
+    array([False,  True,  True, False, False])
+    """
+    strong = lap < threshold
+    beside = np.zeros_like(strong)
+    for axis in range(3):
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[axis] = slice(0, -1)
+        hi[axis] = slice(1, None)
+        beside[tuple(lo)] |= strong[tuple(hi)]
+        beside[tuple(hi)] |= strong[tuple(lo)]
+    return strong | (beside & (lap < 0.5 * threshold))
+
+
+@njit(cache=True)
+def _stair_connect(mask, sdf, min_fill, max_passes):
+    nx, ny, nz = mask.shape
+    unit = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    total = 0
+    for _ in range(max_passes):
+        added = 0
+        for i in range(nx):
+            for j in range(ny):
+                for k in range(nz):
+                    if not mask[i, j, k]:
+                        continue
+                    for a in range(3):
+                        for b in range(a + 1, 3):
+                            for s in (1, -1):
+                                qi = i + unit[a, 0] + s * unit[b, 0]
+                                qj = j + unit[a, 1] + s * unit[b, 1]
+                                qk = k + unit[a, 2] + s * unit[b, 2]
+                                if qi < 0 or qj < 0 or qk < 0 or qi >= nx or qj >= ny or qk >= nz:
+                                    continue
+                                if not mask[qi, qj, qk]:
+                                    continue
+                                ui, uj, uk = i + unit[a, 0], j + unit[a, 1], k + unit[a, 2]
+                                vi, vj, vk = i + s * unit[b, 0], j + s * unit[b, 1], k + s * unit[b, 2]
+                                if mask[ui, uj, uk] or mask[vi, vj, vk]:
+                                    continue
+                                if sdf[ui, uj, uk] >= sdf[vi, vj, vk]:
+                                    fi, fj, fk = ui, uj, uk
+                                else:
+                                    fi, fj, fk = vi, vj, vk
+                                if sdf[fi, fj, fk] >= min_fill:
+                                    mask[fi, fj, fk] = True
+                                elif sdf[qi, qj, qk] < sdf[i, j, k]:
+                                    mask[qi, qj, qk] = False
+                                else:
+                                    mask[i, j, k] = False
+                                added += 1
+                                if not mask[i, j, k]:
+                                    break
+                            if not mask[i, j, k]:
+                                break
+                        if not mask[i, j, k]:
+                            break
+                    if not mask[i, j, k]:
+                        continue
+                    for sy in (1, -1):
+                        for sz in (1, -1):
+                            qi, qj, qk = i + 1, j + sy, k + sz
+                            if qi >= nx or qj < 0 or qk < 0 or qj >= ny or qk >= nz:
+                                continue
+                            if not mask[qi, qj, qk]:
+                                continue
+                            if (mask[i + 1, j, k] or mask[i, j + sy, k] or mask[i, j, k + sz]
+                                    or mask[i + 1, j + sy, k] or mask[i + 1, j, k + sz] or mask[i, j + sy, k + sz]):
+                                continue
+                            if sdf[i + 1, j, k] >= min_fill and sdf[i + 1, j + sy, k] >= min_fill:
+                                mask[i + 1, j, k] = True
+                                mask[i + 1, j + sy, k] = True
+                            elif sdf[i, j + sy, k] >= min_fill and sdf[i, j + sy, k + sz] >= min_fill:
+                                mask[i, j + sy, k] = True
+                                mask[i, j + sy, k + sz] = True
+                            elif sdf[qi, qj, qk] < sdf[i, j, k]:
+                                mask[qi, qj, qk] = False
+                            else:
+                                mask[i, j, k] = False
+                            added += 1
+                            if not mask[i, j, k]:
+                                break
+                        if not mask[i, j, k]:
+                            break
+        total += added
+        if added == 0:
+            break
+    return total
+
+
+def stair_connect(mask: np.ndarray, sdf: np.ndarray, min_fill: float, max_passes: int = 8) -> int:
+    """Fill the steps of edge- and corner-only connected medial voxels, in place.
+
+    Parameters
+    ----------
+    mask : (nx, ny, nz) bool
+        Medial voxels; modified in place.
+    sdf : (nx, ny, nz) float, mm
+        Signed distance of the part; decides which voxel fills a step.
+    min_fill : float, mm
+        Voxels nearer the part than this are never added.
+    max_passes : int
+
+    Returns
+    -------
+    int
+        Steps resolved (voxels added or dropped).
+
+    Examples
+    --------
+    >>> m = np.zeros((3, 3, 1), bool); m[0, 0, 0] = m[1, 1, 0] = True
+    >>> stair_connect(m, np.ones((3, 3, 1)), 0.0)
+    1
+    """
+    return int(_stair_connect(mask, np.asarray(sdf, dtype=np.float32), np.float32(min_fill), max_passes))
+
+
+def outer_medial_axis(sdf: np.ndarray, voxel_size: float, threshold: float = -0.5, min_distance: float = 2.0,
+                      closing_iterations: int = 3, connect_stairs: bool = True) -> np.ndarray:
+    """Voxels of the outer medial axis, clamped away from the part.
+
+    Parameters
+    ----------
+    sdf : (nx, ny, nz) float32, mm
+        Signed distance of the part, negative inside.
+    voxel_size : float, mm
+    threshold : float
+        Laplacian threshold in voxel units (negative).
+    min_distance : float, mm
+        Clamp distance (already raised to 2 voxels by the caller if wanted).
+    closing_iterations : int
+        Dilations, then as many erosions.
+    connect_stairs : bool
+        Apply stair-connect.
+
+    Returns
+    -------
+    (nx, ny, nz) bool
+    """
+    mask = ridge_voxels(outside_laplacian(sdf, voxel_size), threshold) & (sdf > 0)
+    if closing_iterations > 0:
+        cross = ndimage.generate_binary_structure(3, 1)
+        mask = ndimage.binary_dilation(mask, cross, iterations=closing_iterations)
+        mask = ndimage.binary_erosion(mask, cross, iterations=closing_iterations, border_value=1)
+    mask &= sdf >= min_distance
+    if connect_stairs:
+        stair_connect(mask, sdf, min_distance - voxel_size)
+    return mask

@@ -1,0 +1,290 @@
+"""Reading the part and preparing it for the pipeline.
+
+Units are millimetres. Units stored in the file (3MF, STEP) are honoured
+first; ``scale`` then multiplies the coordinates (a part drawn in metres gets
+``scale=1000``). The prepared part has every body wound consistently and
+oriented outward, which the shape diameter rays and the sign of the distance
+rely on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import os
+import warnings
+
+import numpy as np
+
+from .errors import InputError, ParameterError
+
+MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".3mf")
+STEP_SUFFIXES = (".step", ".stp")
+STEP_LINEAR_TOLERANCE_MM = 0.01
+STEP_RELATIVE_TOLERANCE = 1.0 / 2000.0
+STEP_ANGULAR_TOLERANCE_RAD = 0.1
+SMALL_PART_MM = 1.0
+LARGE_PART_MM = 10_000.0
+
+_UNIT_TO_MM = {
+    "micron": 1e-3, "microns": 1e-3, "micrometer": 1e-3, "micrometers": 1e-3,
+    "millimeter": 1.0, "millimeters": 1.0, "millimetre": 1.0, "millimetres": 1.0, "mm": 1.0,
+    "centimeter": 10.0, "centimeters": 10.0, "cm": 10.0,
+    "meter": 1000.0, "meters": 1000.0, "metre": 1000.0, "m": 1000.0,
+    "inch": 25.4, "inches": 25.4, "in": 25.4,
+    "foot": 304.8, "feet": 304.8, "ft": 304.8,
+}
+
+
+class PartScaleWarning(UserWarning):
+    """The part's size suggests its coordinates are not in millimetres."""
+
+
+@dataclass
+class PartMesh:
+    """The part as the pipeline sees it.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64, mm
+    faces : (m, 3) int64
+        Counter-clockwise seen from outside, every body oriented outward.
+    face_normals : (m, 3) float64
+        Unit outward normals.
+    body_of_face : (m,) int64
+        Connected body (by shared edges) of each face.
+    body_bounds : list of (2, 3) float64, mm
+        Bounding box of each body.
+    watertight : bool
+        Every edge shared by exactly two consistently wound faces.
+    boundary_edges : int
+        Edges used by one face only.
+    units : str
+        Where the millimetres came from, e.g. ``"mm (assumed)"``.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    face_normals: np.ndarray
+    body_of_face: np.ndarray
+    body_bounds: list
+    watertight: bool
+    boundary_edges: int
+    units: str = "mm (assumed)"
+    flipped_bodies: int = 0
+    source: str = ""
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def n_bodies(self) -> int:
+        """Number of connected bodies."""
+        return len(self.body_bounds)
+
+    @property
+    def triangles(self) -> np.ndarray:
+        """(m, 3, 3) float64 corner positions, mm."""
+        return np.ascontiguousarray(self.vertices[self.faces])
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float64 bounding box, mm."""
+        used = self.vertices[np.unique(self.faces)]
+        return np.stack([used.min(axis=0), used.max(axis=0)])
+
+    def to_trimesh(self):
+        """The prepared part as a ``trimesh.Trimesh`` (no processing)."""
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+def load_part_file(path) -> tuple:
+    """Read a part file into a ``trimesh.Trimesh`` in millimetres.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        STL, OBJ, PLY, OFF, 3MF (through trimesh) or STEP (through build123d).
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+    units : str
+        E.g. ``"mm (from 3MF: inch)"`` or ``"mm (assumed)"``.
+    """
+    path = os.fspath(path)
+    suffix = os.path.splitext(path)[1].lower()
+    if not os.path.exists(path):
+        raise InputError(f"input file {path!r} does not exist — check the path")
+    if os.path.isdir(path):
+        raise InputError(f"input {path!r} is a directory — give a mesh or STEP file")
+    if os.path.getsize(path) == 0:
+        raise InputError(f"input file {path!r} is empty — give a mesh with triangles")
+    if suffix in STEP_SUFFIXES:
+        return _load_step(path)
+    if suffix not in MESH_SUFFIXES:
+        raise InputError(f"input {path!r} has an unknown extension {suffix or '(none)'!r} — use one of "
+                         + ", ".join(MESH_SUFFIXES + STEP_SUFFIXES))
+    import trimesh
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            loaded = trimesh.load(path, force=None, process=False)
+    except Exception as exc:
+        raise InputError(f"cannot read {path!r} as {suffix[1:].upper()} ({type(exc).__name__}: {exc}) — "
+                         "check that the file is a valid mesh") from exc
+    units = "mm (assumed)"
+    factor = 1.0
+    file_units = (getattr(loaded, "metadata", {}) or {}).get("units") or getattr(loaded, "units", None)
+    if suffix == ".3mf":
+        name = str(file_units or "millimeter").lower()
+        if name not in _UNIT_TO_MM:
+            raise InputError(f"3MF file {path!r} declares unknown units {name!r} — re-export it in millimetres")
+        factor = _UNIT_TO_MM[name]
+        units = f"mm (from 3MF: {name})"
+    if isinstance(loaded, trimesh.Scene):
+        if not loaded.geometry:
+            raise InputError(f"{path!r} holds no geometry — give a mesh with triangles")
+        mesh = loaded.to_geometry()
+    else:
+        mesh = loaded
+    if not isinstance(mesh, trimesh.Trimesh) or len(getattr(mesh, "faces", [])) == 0:
+        raise InputError(f"{path!r} holds no triangles (a point cloud or empty mesh?) — give a surface mesh")
+    if factor != 1.0:
+        mesh = trimesh.Trimesh(mesh.vertices * factor, mesh.faces, process=False)
+    return mesh, units
+
+
+def _load_step(path):
+    try:
+        import build123d
+    except ImportError as exc:
+        raise InputError("reading STEP needs build123d, which is not installed — "
+                         "install the extra: pip install 'varoffset[step]'") from exc
+    import trimesh
+
+    try:
+        shape = build123d.import_step(path)
+    except Exception as exc:
+        raise InputError(f"cannot read {path!r} as STEP ({type(exc).__name__}: {exc}) — "
+                         "check that the file is a valid STEP file") from exc
+    solids = shape.solids()
+    if not solids:
+        raise InputError(f"STEP file {path!r} holds no solid — export the part as a solid body")
+    meshes = []
+    for solid in solids:
+        box = solid.bounding_box()
+        extent = max(box.size.X, box.size.Y, box.size.Z)
+        tolerance = max(STEP_LINEAR_TOLERANCE_MM, STEP_RELATIVE_TOLERANCE * extent)
+        vertices, triangles = solid.tessellate(tolerance, STEP_ANGULAR_TOLERANCE_RAD)
+        if len(triangles) == 0:
+            continue
+        meshes.append(trimesh.Trimesh(np.array([tuple(v) for v in vertices], dtype=np.float64),
+                                      np.asarray(triangles, dtype=np.int64), process=True))
+    if not meshes:
+        raise InputError(f"STEP file {path!r} tessellated to no triangles — check the solids")
+    return trimesh.util.concatenate(meshes), "mm (from STEP)"
+
+
+def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: str = "") -> PartMesh:
+    """Validate, scale, clean and orient a mesh for the pipeline.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Vertices in mm before ``scale``.
+    scale : float
+        Multiplies the coordinates.
+    units : str
+        Description of the units, kept in the report.
+    source : str
+        Name of the input, for messages.
+
+    Returns
+    -------
+    PartMesh
+
+    Raises
+    ------
+    InputError
+        No triangles, or coordinates that are not finite.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> part = prepare_part(trimesh.creation.box((10, 10, 10)))
+    >>> part.n_bodies, part.watertight
+    (1, True)
+    """
+    import trimesh
+
+    if not (np.isfinite(scale) and scale > 0):
+        raise ParameterError(f"--scale must be a positive number, got {scale}")
+    name = source or "the input"
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if faces.ndim != 2 or faces.shape[0] == 0 or faces.shape[1] != 3:
+        raise InputError(f"{name} has no triangles — give a surface mesh")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise InputError(f"{name} has faces that index missing vertices — repair or re-export the mesh")
+    bad = ~np.isfinite(vertices[np.unique(faces)]).all(axis=1)
+    if bad.any():
+        raise InputError(f"{name} has {int(bad.sum())} vertices with NaN or infinite coordinates — "
+                         "repair or re-export the mesh")
+    vertices = vertices * float(scale)
+    clean = trimesh.Trimesh(vertices, faces, process=True, validate=False)
+    keep = clean.nondegenerate_faces(height=1e-12 * max(float(np.ptp(clean.vertices, axis=0).max()), 1e-300))
+    if not keep.all():
+        clean.update_faces(keep)
+        clean.remove_unreferenced_vertices()
+    if len(clean.faces) == 0:
+        raise InputError(f"{name} has only degenerate (zero-area) triangles — give a surface mesh")
+    faces = np.asarray(clean.faces, dtype=np.int64)
+    vertices = np.asarray(clean.vertices, dtype=np.float64)
+
+    body_of_face = trimesh.graph.connected_component_labels(clean.face_adjacency, node_count=len(faces))
+    n_bodies = int(body_of_face.max()) + 1
+    faces, flipped = _orient_bodies(vertices, faces, body_of_face, n_bodies)
+    oriented = trimesh.Trimesh(vertices, faces, process=False)
+    normals = np.asarray(oriented.face_normals, dtype=np.float64)
+    edges_sorted = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
+    _, counts = np.unique(edges_sorted, axis=0, return_counts=True)
+    boundary = int((counts == 1).sum())
+    bounds = []
+    for b in range(n_bodies):
+        used = vertices[np.unique(faces[body_of_face == b])]
+        bounds.append(np.stack([used.min(axis=0), used.max(axis=0)]))
+    extent = float(np.ptp(vertices[np.unique(faces)], axis=0).max())
+    if extent < SMALL_PART_MM or extent > LARGE_PART_MM:
+        hint = "1000 if it is in metres, 25.4 if in inches" if extent < SMALL_PART_MM else "0.001 if it is in micrometres"
+        warnings.warn(f"{name} is {extent:.6g} mm across, which is unusual for a molded part — "
+                      f"if its units are not millimetres, pass --scale ({hint})", PartScaleWarning, stacklevel=2)
+    return PartMesh(vertices=vertices, faces=faces, face_normals=normals, body_of_face=body_of_face,
+                    body_bounds=bounds, watertight=bool(oriented.is_watertight), boundary_edges=boundary,
+                    units=units, flipped_bodies=flipped, source=source)
+
+
+def _orient_bodies(vertices, faces, body_of_face, n_bodies):
+    """Wind every body consistently and turn it outward (positive signed volume)."""
+    import trimesh
+
+    faces = faces.copy()
+    directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
+    _, inverse, counts = np.unique(directed, axis=0, return_inverse=True, return_counts=True)
+    repeated = counts[inverse.ravel()].reshape(-1, 3) > 1
+    inconsistent_bodies = np.unique(body_of_face[repeated.any(axis=1)])
+    for b in inconsistent_bodies:
+        sel = np.flatnonzero(body_of_face == b)
+        sub = trimesh.Trimesh(vertices, faces[sel], process=False)
+        trimesh.repair.fix_winding(sub)
+        faces[sel] = sub.faces
+    centre = np.zeros((n_bodies, 3))
+    np.add.at(centre, body_of_face, vertices[faces].mean(axis=1))
+    centre /= np.maximum(np.bincount(body_of_face, minlength=n_bodies), 1)[:, None]
+    tri = vertices[faces] - centre[body_of_face][:, None, :]
+    signed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    volume = np.bincount(body_of_face, weights=signed, minlength=n_bodies)
+    inverted = np.flatnonzero(volume < 0)
+    flip = np.isin(body_of_face, inverted)
+    faces[flip] = faces[flip][:, ::-1]
+    return faces, int(inverted.size)

@@ -1,0 +1,104 @@
+"""The union of the offset spheres as a signed field (paper Section 5.3).
+
+Instead of the paper's rasterization of every sphere along x, y and z, the
+union is found by a separable lower-envelope transform of the power function
+``p(x) = min_i |x - c_i|² - r_i²`` (Felzenszwalb & Huttenlocher), which costs
+O(voxels) whatever the radii. Its zero level set is exactly the union's
+boundary. Each sample lies on a grid line (``surface_samples.py``), so its
+sphere enters the first pass along that line with its exact, off-node centre;
+the other two passes run on the nodes. The transform also returns the
+minimising sphere at every node, and the field is ``|x - c| - r`` of that
+sphere: exact in sign everywhere, and at the zero level the distance to the
+sphere that touches it (in general ``sqrt(p + r²) - r``), accurate to a small
+fraction of a voxel near the surface.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .grid import VoxelGrid
+from .lower_envelope import parabolas_on_lines, transform_axis
+from .progress import report
+
+
+def _minimum_into(values, labels, other_values, other_labels):
+    take = other_values < values
+    values[take] = other_values[take]
+    labels[take] = other_labels[take]
+
+
+@njit(cache=True, parallel=True)
+def _sphere_distance(labels, centres, radii, origin, h, shape, out):
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    for i in prange(nx):
+        px = origin[0] + h * i
+        for j in range(ny):
+            py = origin[1] + h * j
+            for k in range(nz):
+                lab = labels[i, j, k]
+                if lab < 0:
+                    out[i, j, k] = np.inf
+                    continue
+                dx = px - centres[lab, 0]
+                dy = py - centres[lab, 1]
+                dz = origin[2] + h * k - centres[lab, 2]
+                out[i, j, k] = np.sqrt(dx * dx + dy * dy + dz * dz) - radii[lab]
+
+
+def sphere_union_field(grid: VoxelGrid, samples, radii, progress=None) -> np.ndarray:
+    """Signed field of the union of one sphere per sample.
+
+    Parameters
+    ----------
+    grid : VoxelGrid
+    samples : SurfaceSamples
+        Sphere centres; each lies on the grid line given by ``samples.line``.
+    radii : (N,) float, mm
+    progress : callable, optional
+
+    Returns
+    -------
+    (nx, ny, nz) float32, mm
+        Negative inside the union, ``|x - c| - r`` of the sphere of least power.
+
+    Examples
+    --------
+    >>> from varoffset_core.surface_samples import SurfaceSamples
+    >>> grid = VoxelGrid(origin=(0, 0, 0), voxel_size=1.0, shape=(9, 9, 9))
+    >>> s = SurfaceSamples(np.array([[4.5, 4.0, 4.0]]), np.array([[1.0, 0, 0]]), np.array([0]),
+    ...                    np.array([0], np.int8), np.array([[4, 4]]))
+    >>> field = sphere_union_field(grid, s, np.array([2.0]))
+    >>> float(field[4, 4, 4]), float(field[8, 4, 4])
+    (-1.5, 1.5)
+    """
+    h = grid.voxel_size
+    shape = grid.shape
+    radii = np.asarray(radii, dtype=np.float64)
+    power = -(radii / h) ** 2
+    index = np.arange(len(samples), dtype=np.int64)
+    position = (samples.points - grid.origin_array) / h
+
+    def first_pass(axis):
+        sel = samples.axis == axis
+        return parabolas_on_lines(shape, axis, samples.line[sel], position[sel, axis], power[sel], index[sel])
+
+    values, labels = first_pass(0)
+    transform_axis(values, labels, 1)
+    other_values, other_labels = first_pass(1)
+    transform_axis(other_values, other_labels, 0)
+    _minimum_into(values, labels, other_values, other_labels)
+    report(progress, "offset_field", 0.4)
+    other_values, other_labels = first_pass(2)
+    transform_axis(other_values, other_labels, 0)
+    transform_axis(other_values, other_labels, 1)
+    transform_axis(values, labels, 2)
+    _minimum_into(values, labels, other_values, other_labels)
+    del other_values, other_labels
+    report(progress, "offset_field", 0.8)
+    field = values
+    _sphere_distance(labels, np.ascontiguousarray(samples.points), radii, grid.origin_array, h,
+                     np.asarray(shape, dtype=np.int64), field)
+    report(progress, "offset_field", 1.0)
+    return field

@@ -1,0 +1,292 @@
+"""``compute_offset``: the whole variable-offset pipeline, stage by stage."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import os
+import time
+import warnings
+
+import numpy as np
+
+from .errors import InputError
+from .grid import VoxelGrid
+from .inner_offset import inner_offset_surface
+from .isosurface import cut_offset_field, marching_cubes_mesh
+from .medial_axis import outer_medial_axis
+from .memory import check_memory, estimate_run_bytes, peak_memory_mb
+from .mesh_input import PartMesh, load_part_file, prepare_part
+from .offset_field import sphere_union_field
+from .params import MAX_ERROR_VOXELS, OffsetParams
+from .postprocess import postprocess_mesh
+from .progress import report
+from .shape_diameter import shape_diameter, transfer_thickness
+from .signed_distance import part_signed_distance
+from .surface_samples import SurfaceSamples, sample_surface_on_grid_lines
+
+MEDIAL_MIN_VOXELS = 2.0
+REFINE_MARGIN_VOXELS = 4.0
+
+
+class MedialClampWarning(UserWarning):
+    """The medial-axis clamp distance is at or above the smallest offset radius."""
+
+
+@dataclass
+class OffsetResult:
+    """What ``compute_offset`` returns.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+        The offset solid, millimetres, outward.
+    inner_mesh : trimesh.Trimesh or None
+        The inner offset, when ``inner_offset`` was given.
+    fields : dict
+        ``origin``, ``voxel_size``, ``part_sdf``, ``medial_axis``, ``offset_field``,
+        ``samples``, ``normals``, ``thickness``, ``radius`` (see the README).
+    report : dict
+        Figures of the run (see the README).
+    grid : VoxelGrid
+    part : PartMesh
+    """
+
+    mesh: object
+    inner_mesh: object
+    fields: dict
+    report: dict
+    grid: VoxelGrid
+    part: PartMesh
+    _samples: SurfaceSamples = field(repr=False, default=None)
+    _thickness: np.ndarray = field(repr=False, default=None)
+    _rays: int = field(repr=False, default=25)
+
+    def thickness_at(self, points) -> np.ndarray:
+        """Wall thickness (mm) at surface points, from the nearest samples.
+
+        Parameters
+        ----------
+        points : (n, 3) float, mm
+
+        Returns
+        -------
+        (n,) float64, mm
+        """
+        if self._thickness is None:
+            self._thickness = shape_diameter(self.part, self._samples, self.grid.voxel_size, rays=self._rays).thickness
+            self.fields["thickness"] = self._thickness
+        return transfer_thickness(self._samples.points, self._thickness, points)
+
+
+def _as_part(mesh_or_path, params: OffsetParams):
+    """Load and prepare the input as a PartMesh."""
+    import trimesh
+
+    if isinstance(mesh_or_path, PartMesh):
+        return mesh_or_path
+    if isinstance(mesh_or_path, (str, os.PathLike)):
+        mesh, units = load_part_file(mesh_or_path)
+        source = os.fspath(mesh_or_path)
+    elif isinstance(mesh_or_path, trimesh.Trimesh):
+        mesh, units, source = mesh_or_path, "mm (assumed)", "the input mesh"
+    elif isinstance(mesh_or_path, tuple) and len(mesh_or_path) == 2:
+        mesh = trimesh.Trimesh(np.asarray(mesh_or_path[0], dtype=np.float64),
+                               np.asarray(mesh_or_path[1], dtype=np.int64), process=False)
+        units, source = "mm (assumed)", "the input arrays"
+    else:
+        raise InputError(f"cannot use a {type(mesh_or_path).__name__} as input — give a path, a trimesh.Trimesh "
+                         "or a (vertices, faces) pair")
+    return prepare_part(mesh, scale=params.scale, units=units, source=source)
+
+
+def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=None) -> OffsetResult:
+    """Variable offset solid of a part, cut along its outer medial axis.
+
+    Parameters
+    ----------
+    mesh_or_path : str, os.PathLike, trimesh.Trimesh or (vertices, faces)
+        The part, in millimetres (before ``params.scale``).
+    params : OffsetParams, optional
+    progress : callable, optional
+        ``progress(stage, fraction)``; raising from it cancels the run.
+
+    Returns
+    -------
+    OffsetResult
+
+    Raises
+    ------
+    InputError, ParameterError, MemoryBudgetError, GeometryCheckError
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> plate = trimesh.creation.box((40, 30, 2))
+    >>> result = compute_offset(plate, OffsetParams(resolution=64, radius_map="constant:4"))
+    >>> result.mesh.is_watertight
+    True
+    """
+    params = params or OffsetParams()
+    radius_map = params.validate()
+    timings = {}
+    started = time.perf_counter()
+    clock = [started]
+
+    def lap(name):
+        now = time.perf_counter()
+        timings[name] = round(now - clock[0], 4)
+        clock[0] = now
+
+    report(progress, "input", 0.0)
+    part = _as_part(mesh_or_path, params)
+    if part.boundary_edges == 3 * len(part.faces):
+        raise InputError(f"{part.source or 'the input'} is a triangle soup (no two triangles share an edge), so it "
+                         "has no inside — give a closed mesh of the part")
+    bounds = part.bounds
+    grid = VoxelGrid.around_bounds(bounds, radius_map.largest, resolution=params.resolution,
+                                   voxel_size=params.voxel_size)
+    h = grid.voxel_size
+    extent = bounds[1] - bounds[0]
+    area = float(np.linalg.norm(np.cross(part.triangles[:, 1] - part.triangles[:, 0],
+                                         part.triangles[:, 2] - part.triangles[:, 0]), axis=1).sum() / 2)
+    check_memory(estimate_run_bytes(grid.num_voxels, 1.5 * area / h ** 2),
+                 params.max_memory_gb, f"a grid of {' x '.join(map(str, grid.shape))} voxels")
+    report(progress, "input", 1.0)
+    lap("input")
+
+    sd = part_signed_distance(part, grid, refine_limit=radius_map.largest + REFINE_MARGIN_VOXELS * h,
+                              progress=progress)
+    part_sdf = sd.sdf
+    if not (part_sdf < 0).any():
+        raise InputError(f"no grid node lies inside {part.source or 'the input'}: it encloses no volume (an open "
+                         "surface, a triangle soup) or is thinner than a voxel — give a closed mesh or a smaller "
+                         "--voxel-size")
+    lap("signed_distance")
+
+    min_distance = max(params.medial_min_distance, MEDIAL_MIN_VOXELS * h)
+    if params.medial_axis:
+        if min_distance >= radius_map.smallest:
+            warnings.warn(f"the medial-axis clamp ({min_distance:.3g} mm) is at or above the smallest offset radius "
+                          f"({radius_map.smallest:.3g} mm), so the cut barely reaches into the offset — lower "
+                          "--medial-min-distance or raise --min-offset", MedialClampWarning, stacklevel=2)
+        report(progress, "medial_axis", 0.0)
+        medial = outer_medial_axis(part_sdf, h, params.medial_threshold, min_distance,
+                                   connect_stairs=params.stair_connect)
+        report(progress, "medial_axis", 1.0)
+    else:
+        medial = None
+    lap("medial_axis")
+
+    samples = sample_surface_on_grid_lines(part.triangles, part.face_normals, grid)
+    if len(samples) == 0:
+        raise InputError(f"{part.source or 'the input'} is smaller than a voxel — give a smaller --voxel-size")
+    thickness = None
+    unresolved = 0
+    if not radius_map.constant or params.inner_offset is not None:
+        shdf = shape_diameter(part, samples, h, rays=params.rays, progress=progress)
+        thickness, unresolved = shdf.thickness, shdf.unresolved
+    lap("shape_diameter")
+
+    report(progress, "offset_field", 0.0)
+    if radius_map.constant:
+        radius = np.full(len(samples), radius_map.largest)
+        offset = part_sdf - np.float32(radius_map.largest)
+    else:
+        radius = radius_map(thickness)
+        offset = sphere_union_field(grid, samples, radius, progress=progress)
+        np.minimum(offset, part_sdf, out=offset)
+    report(progress, "offset_field", 1.0)
+    lap("offset_field")
+
+    report(progress, "isosurface", 0.0)
+    cut = cut_offset_field(offset, medial, h, part_sdf=part_sdf, min_fill=min_distance - h,
+                           slit_steps=params.stair_connect)
+    vertices, faces = marching_cubes_mesh(cut.field, grid)
+    report(progress, "isosurface", 1.0)
+    lap("isosurface")
+
+    max_error = params.max_error if params.max_error is not None else MAX_ERROR_VOXELS * h
+    body_probes = part.vertices[part.faces[np.unique(part.body_of_face, return_index=True)[1], 0]]
+    post = None
+    if params.postprocess:
+        report(progress, "postprocess", 0.0)
+        post = postprocess_mesh(vertices, faces, part.vertices[np.unique(part.faces)], body_probes,
+                                params.target_faces, max_error, params.smooth_iterations,
+                                require_all_inside=part.watertight, progress=progress)
+        vertices, faces = post.vertices, post.faces
+    lap("postprocess")
+
+    import trimesh
+
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    result = OffsetResult(mesh=mesh, inner_mesh=None, fields={}, report={}, grid=grid, part=part,
+                          _samples=samples, _thickness=thickness, _rays=params.rays)
+    inner_mesh = None
+    if params.inner_offset is not None:
+        report(progress, "inner_offset", 0.0)
+        iv, iface, _ = inner_offset_surface(part, params.inner_offset, result.thickness_at, h,
+                                            max_voxels=grid.num_voxels, target_faces=params.target_faces,
+                                            max_error=0.5 * max_error)
+        inner_mesh = trimesh.Trimesh(iv, iface, process=False)
+        report(progress, "inner_offset", 1.0)
+        lap("inner_offset")
+    result.inner_mesh = inner_mesh
+    timings["total"] = round(time.perf_counter() - started, 4)
+
+    result.fields = {
+        "origin": grid.origin_array,
+        "voxel_size": h,
+        "part_sdf": part_sdf,
+        "medial_axis": cut.slit if medial is not None else np.zeros(grid.shape, bool),
+        "offset_field": cut.field,
+        "samples": samples.points,
+        "normals": samples.normals,
+        "thickness": thickness if thickness is not None else np.full(len(samples), np.nan),
+        "radius": radius,
+    }
+    result.report = _report(part, grid, params, radius_map, min_distance, medial, cut, thickness, radius,
+                            unresolved, timings, mesh, post, max_error, inner_mesh)
+    return result
+
+
+def _stats(values):
+    if values is None or not np.isfinite(values).any():
+        return {"min": None, "median": None, "max": None}
+    v = values[np.isfinite(values)]
+    return {"min": float(v.min()), "median": float(np.median(v)), "max": float(v.max())}
+
+
+def _report(part, grid, params, radius_map, min_distance, medial, cut, thickness, radius, unresolved, timings,
+            mesh, post, max_error, inner_mesh):
+    from .mesh_checks import shell_report
+
+    shells = shell_report(mesh.vertices, mesh.faces)
+    out = {
+        "input": {"source": part.source, "triangles": int(len(part.faces)), "watertight": part.watertight,
+                  "bodies": part.n_bodies, "boundary_edges": part.boundary_edges,
+                  "flipped_bodies": part.flipped_bodies, "units": part.units, "scale": params.scale,
+                  "bounds": part.bounds.tolist()},
+        "grid": {**grid.as_dict(), "voxels": grid.num_voxels},
+        "medial": {"enabled": medial is not None, "min_distance": float(min_distance),
+                   "threshold": float(params.medial_threshold),
+                   "voxels": int(cut.slit.sum()) if medial is not None else 0,
+                   "candidate_voxels": int(medial.sum()) if medial is not None else 0,
+                   "filled_voxels": int(cut.filled_voxels), "stair_connect": bool(params.stair_connect)},
+        "thickness": {**_stats(thickness), "samples": int(len(radius)), "unresolved": int(unresolved)},
+        "radius": {**_stats(radius), "map": radius_map.spec},
+        "timings_s": timings,
+        "output": {"triangles": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
+                   "watertight": bool(shells.closed), "volume": float(shells.volumes.sum()),
+                   "shells": int(shells.shells), "genus": [int(g) for g in shells.genus],
+                   "severed_pieces": post.severed_pieces if post else 0,
+                   "severed_volume": post.severed_volume if post else 0.0,
+                   "max_error": float(max_error), "decimation_error": post.decimation_error if post else 0.0,
+                   "part_inside_fraction": post.inside_fraction if post else None,
+                   "self_intersections": post.self_intersections if post else None,
+                   "notes": post.notes if post else []},
+        "inner": ({"triangles": int(len(inner_mesh.faces)), "depth": float(params.inner_offset)}
+                  if inner_mesh is not None else None),
+        "params": params.as_dict(),
+    }
+    out["peak_memory_mb"] = round(peak_memory_mb(), 1)
+    return out

@@ -1,0 +1,325 @@
+"""Shape diameter function: the local wall thickness at every surface sample (paper Section 5.1).
+
+Per sample, ``rays`` rays leave a point ``epsilon`` inside the surface,
+spread uniformly over the solid angle of a cone of ``cone_angle`` degrees
+around the inward normal (120° as in CGAL's ``sdf_values``), with a fixed
+random seed so runs repeat. A ray ends where the winding number drops to zero:
+exits through faces whose normal points along the ray count -1, entries
+through another (overlapping) body's faces +1, so internal faces are stepped
+over. Rays that hit nothing are dropped.
+
+A ray tilted by θ from the normal crosses a flat wall of thickness t in
+``t / cos θ``; a plain cone average reads a 2 mm wall as about 2.6 mm. Each
+length is therefore projected onto the normal (multiplied by ``cos θ``), which
+is exact for flat walls, so thickness means wall thickness.
+
+The projected lengths are median-filtered (those within one standard
+deviation of the median are kept, as CGAL does) and averaged. The result is
+then smoothed with a Gaussian of ``sigma`` mm over the samples within
+``3 sigma`` whose normals point the same way (``n·n' > 0``), so that the two
+sides of a gap between ribs do not mix.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from .progress import report
+from .ray_engine import RayCaster
+
+MAX_CROSSINGS = 16
+RAY_CHUNK = 1 << 21
+
+
+class ThicknessResult(NamedTuple):
+    """Thickness at the samples.
+
+    Attributes
+    ----------
+    thickness : (N,) float64, mm
+        Smoothed wall thickness.
+    raw : (N,) float64, mm
+        Before smoothing; NaN where no ray came back.
+    unresolved : int
+        Samples with no valid ray and no valid neighbour, given the median.
+    """
+
+    thickness: np.ndarray
+    raw: np.ndarray
+    unresolved: int
+
+
+def cone_directions(normals, rays: int, cone_angle_deg: float = 120.0, seed: int = 0):
+    """Random unit directions in a cone around the inward normal.
+
+    Parameters
+    ----------
+    normals : (N, 3) float
+        Unit outward normals.
+    rays : int
+        Directions per sample.
+    cone_angle_deg : float
+        Full opening angle of the cone.
+    seed : int
+
+    Returns
+    -------
+    directions : (N, rays, 3) float32
+    cos_theta : (N, rays) float32
+        Cosine of each direction's angle to the inward normal.
+    """
+    normals = np.asarray(normals, dtype=np.float64)
+    n = normals.shape[0]
+    rng = np.random.default_rng(seed)
+    cos_min = np.cos(np.radians(0.5 * cone_angle_deg))
+    cos_t = rng.uniform(cos_min, 1.0, size=(n, rays))
+    phi = rng.uniform(0.0, 2.0 * np.pi, size=(n, rays))
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t ** 2))
+    inward = -normals
+    helper = np.where(np.abs(inward[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    t1 = np.cross(inward, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(inward, t1)
+    dirs = (cos_t[:, :, None] * inward[:, None, :]
+            + (sin_t * np.cos(phi))[:, :, None] * t1[:, None, :]
+            + (sin_t * np.sin(phi))[:, :, None] * t2[:, None, :])
+    return dirs.astype(np.float32), cos_t.astype(np.float32)
+
+
+def ray_lengths(caster: RayCaster, face_normals, origins, directions, step: float):
+    """Length of each ray up to where it leaves the part.
+
+    Parameters
+    ----------
+    caster : RayCaster
+    face_normals : (m, 3) float
+        Outward unit normals of the caster's triangles.
+    origins : (k, 3) float, mm
+    directions : (k, 3) float
+        Unit vectors.
+    step : float, mm
+        How far past a crossed internal face the ray restarts.
+
+    Returns
+    -------
+    (k,) float64, mm
+        NaN for rays that hit nothing before leaving.
+    """
+    k = origins.shape[0]
+    length = np.full(k, np.nan)
+    travelled = np.zeros(k)
+    depth = np.ones(k, np.int64)
+    active = np.arange(k)
+    start = np.asarray(origins, dtype=np.float64)
+    dirs = np.asarray(directions, dtype=np.float64)
+    for _ in range(MAX_CROSSINGS):
+        if active.size == 0:
+            break
+        dist, face = caster.first_hits(start[active], dirs[active])
+        hit = face >= 0
+        active, dist, face = active[hit], dist[hit], face[hit]
+        exiting = np.einsum("ij,ij->i", dirs[active], face_normals[face]) > 0.0
+        depth[active] += np.where(exiting, -1, 1)
+        travelled[active] += dist
+        done = depth[active] <= 0
+        length[active[done]] = travelled[active[done]]
+        active = active[~done]
+        start[active] = start[active] + (dist[~done] + step)[:, None] * dirs[active]
+        travelled[active] += step
+    return length
+
+
+@njit(cache=True, parallel=True)
+def _robust_mean(values):
+    n, r = values.shape
+    out = np.full(n, np.nan)
+    for i in prange(n):
+        buf = np.empty(r)
+        m = 0
+        for j in range(r):
+            v = values[i, j]
+            if v == v:
+                buf[m] = v
+                m += 1
+        if m == 0:
+            continue
+        s = np.sort(buf[:m])
+        med = s[m // 2] if m % 2 == 1 else 0.5 * (s[m // 2 - 1] + s[m // 2])
+        mean = s.mean()
+        std = np.sqrt(((s - mean) ** 2).mean())
+        total = 0.0
+        count = 0
+        for j in range(m):
+            if abs(s[j] - med) <= std + 1e-12:
+                total += s[j]
+                count += 1
+        out[i] = total / count if count > 0 else med
+    return out
+
+
+def robust_thickness(lengths, cos_theta):
+    """Median-filtered mean of the projected ray lengths.
+
+    Parameters
+    ----------
+    lengths : (N, R) float, mm
+        NaN for dropped rays.
+    cos_theta : (N, R) float
+
+    Returns
+    -------
+    (N,) float64, mm
+        NaN where every ray was dropped.
+
+    Examples
+    --------
+    >>> robust_thickness(np.array([[2.0, 2.1, 1.9, 9.0]]), np.ones((1, 4)))
+    array([2.])
+    """
+    return _robust_mean(np.asarray(lengths, dtype=np.float64) * np.asarray(cos_theta, dtype=np.float64))
+
+
+@njit(cache=True, parallel=True)
+def _gaussian(points, normals, values, order, cell_start, cell_of, dims, sigma):
+    n = points.shape[0]
+    out = np.full(n, np.nan)
+    cut2 = (3.0 * sigma) ** 2
+    inv = 1.0 / (2.0 * sigma * sigma)
+    for i in prange(n):
+        ci = cell_of[i]
+        cx = ci // (dims[1] * dims[2])
+        cy = (ci // dims[2]) % dims[1]
+        cz = ci % dims[2]
+        wsum = 0.0
+        vsum = 0.0
+        for ax in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+            for ay in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                for az in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                    c = (ax * dims[1] + ay) * dims[2] + az
+                    for p in range(cell_start[c], cell_start[c + 1]):
+                        j = order[p]
+                        v = values[j]
+                        if v != v:
+                            continue
+                        if normals[i, 0] * normals[j, 0] + normals[i, 1] * normals[j, 1] \
+                                + normals[i, 2] * normals[j, 2] <= 0.0:
+                            continue
+                        d2 = (points[i, 0] - points[j, 0]) ** 2 + (points[i, 1] - points[j, 1]) ** 2 \
+                            + (points[i, 2] - points[j, 2]) ** 2
+                        if d2 > cut2:
+                            continue
+                        w = np.exp(-d2 * inv)
+                        wsum += w
+                        vsum += w * v
+        if wsum > 0.0:
+            out[i] = vsum / wsum
+    return out
+
+
+def smooth_thickness(points, normals, values, sigma: float):
+    """Gaussian smoothing over neighbouring samples facing the same way.
+
+    Parameters
+    ----------
+    points : (N, 3) float, mm
+    normals : (N, 3) float
+    values : (N,) float, mm
+        NaN values are ignored.
+    sigma : float, mm
+
+    Returns
+    -------
+    (N,) float64, mm
+        NaN where no valid sample lies within ``3 sigma`` facing the same way.
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    if sigma <= 0 or points.shape[0] == 0:
+        return np.asarray(values, dtype=np.float64).copy()
+    cell = 3.0 * sigma
+    lo = points.min(axis=0)
+    ijk = np.floor((points - lo) / cell).astype(np.int64)
+    dims = ijk.max(axis=0) + 1
+    cell_of = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(cell_of, kind="stable")
+    cell_start = np.searchsorted(cell_of[order], np.arange(int(np.prod(dims)) + 1))
+    return _gaussian(points, np.ascontiguousarray(normals, dtype=np.float64),
+                     np.asarray(values, dtype=np.float64), order, cell_start.astype(np.int64), cell_of,
+                     dims.astype(np.int64), float(sigma))
+
+
+def shape_diameter(part, samples, voxel_size: float, rays: int = 25, cone_angle_deg: float = 120.0,
+                   sigma: float | None = None, seed: int = 0, progress=None) -> ThicknessResult:
+    """Wall thickness at every surface sample.
+
+    Parameters
+    ----------
+    part : PartMesh
+        Oriented part (its normals decide exits from entries).
+    samples : SurfaceSamples
+    voxel_size : float, mm
+        Sets the inward start offset (a thousandth of it) and the default ``sigma`` (2 voxels).
+    rays : int
+        Rays per sample.
+    cone_angle_deg : float
+        Full cone angle.
+    sigma : float, mm, optional
+        Gaussian smoothing width; 0 turns smoothing off.
+    seed : int
+    progress : callable, optional
+
+    Returns
+    -------
+    ThicknessResult
+    """
+    if sigma is None:
+        sigma = 2.0 * voxel_size
+    caster = RayCaster(part.vertices, part.faces)
+    n = len(samples)
+    eps = 1e-3 * voxel_size
+    per_chunk = max(1, RAY_CHUNK // max(rays, 1))
+    raw = np.full(n, np.nan)
+    for lo in range(0, n, per_chunk):
+        hi = min(n, lo + per_chunk)
+        dirs, cos_t = cone_directions(samples.normals[lo:hi], rays, cone_angle_deg, seed + lo)
+        origins = np.repeat(samples.points[lo:hi] - eps * samples.normals[lo:hi], rays, axis=0)
+        lengths = ray_lengths(caster, part.face_normals, origins, dirs.reshape(-1, 3), step=eps)
+        raw[lo:hi] = robust_thickness(lengths.reshape(hi - lo, rays), cos_t)
+        report(progress, "shape_diameter", 0.9 * hi / max(n, 1))
+    smoothed = smooth_thickness(samples.points, samples.normals, raw, sigma)
+    missing = ~np.isfinite(smoothed)
+    unresolved = int(missing.sum())
+    if unresolved:
+        valid = np.isfinite(raw)
+        fill = float(np.median(raw[valid])) if valid.any() else np.nan
+        smoothed[missing] = fill
+    report(progress, "shape_diameter", 1.0)
+    return ThicknessResult(smoothed, raw, unresolved)
+
+
+def transfer_thickness(sample_points, sample_thickness, points, k: int = 4):
+    """Thickness at arbitrary points, inverse-distance weighted from the nearest samples.
+
+    Parameters
+    ----------
+    sample_points : (N, 3) float, mm
+    sample_thickness : (N,) float, mm
+    points : (P, 3) float, mm
+    k : int
+        Number of nearest samples.
+
+    Returns
+    -------
+    (P,) float64, mm
+    """
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    k = int(min(k, len(sample_points)))
+    dist, idx = cKDTree(sample_points).query(points, k=k)
+    if k == 1:
+        return np.asarray(sample_thickness, dtype=np.float64)[idx]
+    weights = 1.0 / np.maximum(dist, 1e-9)
+    return np.sum(weights * np.asarray(sample_thickness)[idx], axis=1) / np.sum(weights, axis=1)

@@ -1,0 +1,484 @@
+"""Signed distance of the part on the voxel grid (negative inside, mm).
+
+Three steps:
+
+1. **Narrow band**: the exact distance to the triangles at every node closer
+   than ``band`` voxels, with its closest point, by a compiled scan of each
+   triangle's slab of nodes (``_band_scan``).
+2. **Sign**: in the band, the side of the closest feature's angle-weighted
+   pseudonormal (Bærentzen & Aanæs, IEEE TVCG 11(3), 2005), exact on closed,
+   consistently oriented surfaces. Where that does not hold — the closest
+   feature is a boundary or non-manifold edge, or the node may lie inside
+   another, overlapping body — the generalized winding number decides, with
+   ``|w| >= 0.5`` as inside. Nodes outside the band take the sign of their
+   connected region of the grid (6-connected, the band removed), voted by the
+   band nodes around it; a region whose votes disagree (it leaks through a hole
+   wider than the band) is split by winding numbers at its rim.
+3. **Propagation**: outside the band, the distance to the closest point of the
+   nearest band node, found by an exact Euclidean distance transform of the
+   band, then refined by sweeps in which each node takes the closer of its
+   face-neighbours' closest points (Danielsson-style vector propagation), so
+   the distance is accurate to a small fraction of a voxel far from the part
+   too — the Laplacian of the medial axis stage needs that.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+from scipy import ndimage
+
+from .bvh import closest_point_feature
+from .grid import VoxelGrid
+from .lower_envelope import nearest_seed
+from .mesh_input import PartMesh
+from .progress import report
+from .winding_number import build_winding_tree, winding_numbers
+
+BAND_VOXELS = 1.5
+REFINE_SWEEPS = 3
+
+
+class SignedDistance(NamedTuple):
+    """Signed distance of the part and what the later stages reuse.
+
+    Attributes
+    ----------
+    sdf : (nx, ny, nz) float32, mm
+        Negative inside the part.
+    band_index : (k,) int64
+        Flat indices of the nodes within the exact band.
+    band_closest : (k, 3) float64, mm
+        Their closest points on the part.
+    """
+
+    sdf: np.ndarray
+    band_index: np.ndarray
+    band_closest: np.ndarray
+
+
+def _chunk_triangles(tri_min_x, tri_max_x, grid: VoxelGrid, band: float, n_chunks: int):
+    nx = grid.shape[0]
+    edges = np.linspace(0, nx, n_chunks + 1).round().astype(np.int64)
+    lo = np.floor((tri_min_x - band - grid.origin[0]) / grid.voxel_size).astype(np.int64)
+    hi = np.floor((tri_max_x + band - grid.origin[0]) / grid.voxel_size).astype(np.int64)
+    first = np.clip(np.searchsorted(edges, lo, side="right") - 1, 0, n_chunks - 1)
+    last = np.clip(np.searchsorted(edges, hi, side="right") - 1, 0, n_chunks - 1)
+    counts = last - first + 1
+    tri_ids = np.repeat(np.arange(tri_min_x.size), counts)
+    chunk_ids = np.repeat(first, counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
+    order = np.argsort(chunk_ids, kind="stable")
+    starts = np.searchsorted(chunk_ids[order], np.arange(n_chunks + 1))
+    return tri_ids[order], starts.astype(np.int64), edges
+
+
+@njit(cache=True, parallel=True)
+def _band_scan(tris, normals, tri_list, chunk_start, chunk_edges, origin, h, shape, band, dist2, tri_of):
+    n_chunks = chunk_start.shape[0] - 1
+    ny = shape[1]
+    nz = shape[2]
+    for c in prange(n_chunks):
+        lo = np.empty(3, np.int64)
+        hi = np.empty(3, np.int64)
+        idx = np.empty(3, np.int64)
+        for k in range(chunk_start[c], chunk_start[c + 1]):
+            t = tri_list[k]
+            tri = tris[t]
+            nrm = normals[t]
+            for a in range(3):
+                mn = min(tri[0, a], tri[1, a], tri[2, a])
+                mx = max(tri[0, a], tri[1, a], tri[2, a])
+                lo[a] = max(int(np.ceil((mn - band - origin[a]) / h)), 0)
+                hi[a] = min(int(np.floor((mx + band - origin[a]) / h)), shape[a] - 1)
+            lo[0] = max(lo[0], chunk_edges[c])
+            hi[0] = min(hi[0], chunk_edges[c + 1] - 1)
+            if lo[0] > hi[0] or lo[1] > hi[1] or lo[2] > hi[2]:
+                continue
+            w = 0
+            for a in range(1, 3):
+                if abs(nrm[a]) > abs(nrm[w]):
+                    w = a
+            u = (w + 1) % 3
+            v = (w + 2) % 3
+            nw = nrm[w]
+            for iu in range(lo[u], hi[u] + 1):
+                pu = origin[u] + h * iu
+                for iv in range(lo[v], hi[v] + 1):
+                    pv = origin[v] + h * iv
+                    s = nrm[u] * (pu - tri[0, u]) + nrm[v] * (pv - tri[0, v])
+                    w0 = tri[0, w] + (-s - band) / nw
+                    w1 = tri[0, w] + (-s + band) / nw
+                    if w0 > w1:
+                        w0, w1 = w1, w0
+                    iw0 = max(lo[w], int(np.ceil((w0 - origin[w]) / h)))
+                    iw1 = min(hi[w], int(np.floor((w1 - origin[w]) / h)))
+                    for iw in range(iw0, iw1 + 1):
+                        idx[u] = iu
+                        idx[v] = iv
+                        idx[w] = iw
+                        flat = (idx[0] * ny + idx[1]) * nz + idx[2]
+                        px = origin[0] + h * idx[0]
+                        py = origin[1] + h * idx[1]
+                        pz = origin[2] + h * idx[2]
+                        plane = nrm[0] * (px - tri[0, 0]) + nrm[1] * (py - tri[0, 1]) + nrm[2] * (pz - tri[0, 2])
+                        if plane * plane >= dist2[flat]:
+                            continue
+                        cx, cy, cz, _ = closest_point_feature(px, py, pz, tri)
+                        d = (cx - px) ** 2 + (cy - py) ** 2 + (cz - pz) ** 2
+                        if d < dist2[flat]:
+                            dist2[flat] = d
+                            tri_of[flat] = t
+
+
+@njit(cache=True, parallel=True)
+def _band_features(flat, tri_of_band, tris, origin, h, shape):
+    n = flat.shape[0]
+    closest = np.empty((n, 3))
+    feature = np.empty(n, np.int8)
+    ny = shape[1]
+    nz = shape[2]
+    for q in prange(n):
+        f = flat[q]
+        i = f // (ny * nz)
+        j = (f // nz) % ny
+        k = f % nz
+        cx, cy, cz, code = closest_point_feature(origin[0] + h * i, origin[1] + h * j, origin[2] + h * k,
+                                                 tris[tri_of_band[q]])
+        closest[q, 0] = cx
+        closest[q, 1] = cy
+        closest[q, 2] = cz
+        feature[q] = code
+    return closest, feature
+
+
+def _pseudonormals(part: PartMesh):
+    """Face, edge and vertex pseudonormals, and which edges and vertices are irregular.
+
+    Returns
+    -------
+    edge_normal : (m, 3, 3) float64
+        ``edge_normal[f, e]`` for edge (corner e, corner e+1) of face f.
+    vertex_normal : (n, 3) float64
+    edge_irregular : (m, 3) bool
+        Boundary, non-manifold or inconsistently wound edges.
+    vertex_irregular : (n,) bool
+    """
+    faces = part.faces
+    fn = part.face_normals
+    m = faces.shape[0]
+    directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
+    key_sorted = np.sort(directed, axis=1)
+    _, edge_id, edge_count = np.unique(key_sorted, axis=0, return_inverse=True, return_counts=True)
+    edge_id = edge_id.ravel()
+    forward = (directed[:, 0] < directed[:, 1]).astype(np.int64)
+    forward_count = np.bincount(edge_id, weights=forward, minlength=edge_count.size)
+    regular = (edge_count == 2) & (forward_count == 1)
+    face_of = np.repeat(np.arange(m), 3)
+    summed = np.zeros((edge_count.size, 3))
+    np.add.at(summed, edge_id, fn[face_of])
+    edge_normal = summed[edge_id].reshape(m, 3, 3)
+    edge_irregular = (~regular[edge_id]).reshape(m, 3)
+
+    tri = part.vertices[faces]
+    angles = np.empty((m, 3))
+    for c in range(3):
+        a = tri[:, (c + 1) % 3] - tri[:, c]
+        b = tri[:, (c + 2) % 3] - tri[:, c]
+        cosang = np.einsum("ij,ij->i", a, b) / np.maximum(
+            np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
+        angles[:, c] = np.arccos(np.clip(cosang, -1.0, 1.0))
+    vertex_normal = np.zeros((part.vertices.shape[0], 3))
+    np.add.at(vertex_normal, faces.ravel(), (angles[:, :, None] * fn[:, None, :]).reshape(-1, 3))
+    vertex_irregular = np.zeros(part.vertices.shape[0], bool)
+    vertex_irregular[faces.reshape(-1)[edge_irregular.reshape(-1)]] = True
+    vertex_irregular[np.roll(faces, -1, axis=1).reshape(-1)[edge_irregular.reshape(-1)]] = True
+    return edge_normal, vertex_normal, edge_irregular, vertex_irregular
+
+
+def _band_signs(part, grid, flat, tri_of_band, closest, feature, tree_cache):
+    """+1 outside, -1 inside for the band nodes."""
+    edge_normal, vertex_normal, edge_irregular, vertex_irregular = _pseudonormals(part)
+    faces = part.faces
+    normal = part.face_normals[tri_of_band].copy()
+    irregular = np.zeros(flat.size, bool)
+    on_vertex = (feature >= 1) & (feature <= 3)
+    corner = feature[on_vertex].astype(np.int64) - 1
+    vid = faces[tri_of_band[on_vertex], corner]
+    normal[on_vertex] = vertex_normal[vid]
+    irregular[on_vertex] = vertex_irregular[vid]
+    on_edge = feature >= 4
+    local = feature[on_edge].astype(np.int64) - 4
+    normal[on_edge] = edge_normal[tri_of_band[on_edge], local]
+    irregular[on_edge] = edge_irregular[tri_of_band[on_edge], local]
+
+    positions = grid.node_positions(flat)
+    offset = positions - closest
+    side = np.einsum("ij,ij->i", offset, normal)
+    sign = np.where(side < 0.0, -1, 1).astype(np.int8)
+
+    body = part.body_of_face[tri_of_band]
+    if part.n_bodies > 1:
+        for b, (bmin, bmax) in enumerate(part.body_bounds):
+            irregular |= (sign > 0) & (body != b) & np.all((positions >= bmin) & (positions <= bmax), axis=1)
+    open_bodies = np.unique(part.body_of_face[edge_irregular.any(axis=1)])
+    if open_bodies.size:
+        _check_open_bodies(open_bodies, body, sign, irregular, positions, offset, grid, tree_cache)
+    if irregular.any():
+        w = winding_numbers(tree_cache(), positions[irregular])
+        sign[irregular] = np.where(np.abs(w) >= 0.5, -1, 1)
+    return sign
+
+
+def _check_open_bodies(open_bodies, body, sign, irregular, positions, offset, grid, tree_cache,
+                       n_checks=400, agreement=0.98):
+    """Mark every band node of an open body for winding numbers unless its pseudonormals prove reliable.
+
+    A body with boundary edges (cracks, holes) may still enclose a volume; its
+    pseudonormal signs are then right away from the boundary. Winding numbers at
+    up to ``n_checks`` of its band nodes that lie at least a quarter voxel off
+    the surface test that; below ``agreement`` the whole body's band is left to
+    winding numbers (open sheets, triangle soups).
+    """
+    rng = np.random.default_rng(0)
+    off_surface = np.einsum("ij,ij->i", offset, offset) > (0.25 * grid.voxel_size) ** 2
+    for b in open_bodies:
+        members = np.flatnonzero((body == b) & ~irregular & off_surface)
+        if members.size == 0:
+            irregular |= body == b
+            continue
+        probe = rng.choice(members, size=min(n_checks, members.size), replace=False)
+        w = winding_numbers(tree_cache(), positions[probe])
+        agree = np.mean(np.where(np.abs(w) >= 0.5, -1, 1) == sign[probe])
+        if agree < agreement:
+            irregular |= body == b
+
+
+def _region_votes(band_mask, sign_grid, regions, n_regions):
+    """Inside and outside votes of band nodes for each 6-connected region around them."""
+    inside = np.zeros(n_regions + 1, np.int64)
+    outside = np.zeros(n_regions + 1, np.int64)
+    for axis in range(3):
+        n = band_mask.shape[axis]
+        a = [slice(None)] * 3
+        b = [slice(None)] * 3
+        for sa, sb in ((slice(0, n - 1), slice(1, n)), (slice(1, n), slice(0, n - 1))):
+            a[axis] = sa
+            b[axis] = sb
+            pair = band_mask[tuple(a)] & ~band_mask[tuple(b)]
+            lab = regions[tuple(b)][pair]
+            s = sign_grid[tuple(a)][pair]
+            inside += np.bincount(lab[s < 0], minlength=n_regions + 1)
+            outside += np.bincount(lab[s > 0], minlength=n_regions + 1)
+    return inside, outside
+
+
+def _rim_nodes(band_mask, region_mask):
+    """Nodes of ``region_mask`` with a 6-neighbour in the band."""
+    rim = np.zeros_like(region_mask)
+    for axis in range(3):
+        n = band_mask.shape[axis]
+        a = [slice(None)] * 3
+        b = [slice(None)] * 3
+        for sa, sb in ((slice(0, n - 1), slice(1, n)), (slice(1, n), slice(0, n - 1))):
+            a[axis] = sa
+            b[axis] = sb
+            rim[tuple(b)] |= band_mask[tuple(a)] & region_mask[tuple(b)]
+    return rim
+
+
+def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = BAND_VOXELS,
+                         refine_limit: float = np.inf, progress=None) -> SignedDistance:
+    """Signed distance of the part at every grid node.
+
+    Parameters
+    ----------
+    part : PartMesh
+        The oriented input mesh.
+    grid : VoxelGrid
+    band_voxels : float
+        Width of the exact band, in voxels.
+    refine_limit : float, mm
+        Distances up to this are refined to a small fraction of a voxel;
+        beyond it they may be off by up to a voxel (the pipeline passes the
+        largest offset radius plus a few voxels).
+    progress : callable, optional
+        ``progress(stage, fraction)``.
+
+    Returns
+    -------
+    SignedDistance
+        ``sdf`` is (nx, ny, nz) float32 in mm, negative inside.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> from varoffset_core.mesh_input import prepare_part
+    >>> part = prepare_part(trimesh.creation.box((10, 10, 10)))
+    >>> grid = VoxelGrid(origin=(-8, -8, -8), voxel_size=1.0, shape=(17, 17, 17))
+    >>> float(part_signed_distance(part, grid).sdf[8, 8, 8])
+    -5.0
+    """
+    h = grid.voxel_size
+    band = band_voxels * h
+    shape = np.asarray(grid.shape, dtype=np.int64)
+    tris = part.triangles
+    stage = "signed_distance"
+    report(progress, stage, 0.0)
+    n_chunks = 8
+    tri_list, chunk_start, edges = _chunk_triangles(tris[:, :, 0].min(axis=1), tris[:, :, 0].max(axis=1),
+                                                    grid, band, n_chunks)
+    dist2 = np.full(grid.num_voxels, np.float32(band * band), dtype=np.float32)
+    tri_of = np.full(grid.num_voxels, -1, dtype=np.int32)
+    _band_scan(tris, part.face_normals, tri_list, chunk_start, edges, grid.origin_array, h, shape,
+               band, dist2, tri_of)
+    report(progress, stage, 0.35)
+    flat = np.flatnonzero(tri_of >= 0)
+    if flat.size == 0:
+        raise RuntimeError("no grid node lies within the band around the part; the grid does not cover it")
+    tri_of_band = tri_of[flat].astype(np.int64)
+    closest, feature = _band_features(flat, tri_of_band, tris, grid.origin_array, h, shape)
+
+    tree = []
+
+    def tree_cache():
+        if not tree:
+            tree.append(build_winding_tree(tris))
+        return tree[0]
+
+    sign_band = _band_signs(part, grid, flat, tri_of_band, closest, feature, tree_cache)
+    report(progress, stage, 0.5)
+
+    band_mask = np.zeros(grid.num_voxels, bool)
+    band_mask[flat] = True
+    band_mask = band_mask.reshape(grid.shape)
+    sign_grid = np.zeros(grid.num_voxels, np.int8)
+    sign_grid[flat] = sign_band
+    sign_grid = sign_grid.reshape(grid.shape)
+    regions, n_regions = ndimage.label(~band_mask)
+    inside, outside = _region_votes(band_mask, sign_grid, regions, n_regions)
+    region_sign = np.where(inside > outside, -1, 1).astype(np.int8)
+    region_sign[0] = 0
+    mixed = np.flatnonzero((np.minimum(inside, outside) > 0))
+    mixed = mixed[mixed > 0]
+    override_nodes, override_sign = np.empty(0, np.int64), np.empty(0, np.int8)
+    if mixed.size:
+        region_sign, override_nodes, override_sign = _resolve_mixed_regions(
+            grid, band_mask, regions, region_sign, mixed, tree_cache)
+    report(progress, stage, 0.7)
+
+    tri_grid = tri_of[nearest_seed(band_mask).ravel()]
+    del tri_of
+    sdf = _distance_to_labels(tri_grid, tris, grid.origin_array, h, shape)
+    spare_tri = np.empty_like(tri_grid)
+    spare_dist = np.empty_like(sdf)
+    for _ in range(REFINE_SWEEPS):
+        _refine_sweep(tri_grid, sdf, tris, grid.origin_array, h, shape, float(refine_limit), spare_tri, spare_dist)
+        tri_grid, spare_tri = spare_tri, tri_grid
+        sdf, spare_dist = spare_dist, sdf
+    del spare_tri, spare_dist, tri_grid
+    sdf[flat] = np.sqrt(dist2[flat])
+    del dist2
+    node_sign = region_sign[regions.ravel()]
+    node_sign[override_nodes] = override_sign
+    node_sign[flat] = sign_band
+    sdf *= node_sign
+    report(progress, stage, 1.0)
+    return SignedDistance(sdf.reshape(grid.shape), flat, closest)
+
+
+def _resolve_mixed_regions(grid, band_mask, regions, region_sign, mixed, tree_cache):
+    """Signs of regions whose band votes disagree, from winding numbers at their rims.
+
+    Returns the updated region signs and, for regions whose rim is itself split
+    (they leak through a hole), per-node signs taken from the nearest rim node.
+    """
+    region_mask = np.isin(regions, mixed)
+    rim = _rim_nodes(band_mask, region_mask)
+    rim_flat = np.flatnonzero(rim)
+    w = winding_numbers(tree_cache(), grid.node_positions(rim_flat))
+    rim_inside = np.abs(w) >= 0.5
+    rim_region = regions.ravel()[rim_flat]
+    n_in = np.bincount(rim_region[rim_inside], minlength=region_sign.size)
+    n_out = np.bincount(rim_region[~rim_inside], minlength=region_sign.size)
+    region_sign = region_sign.copy()
+    region_sign[mixed] = np.where(n_in[mixed] > n_out[mixed], -1, 1)
+    leaky = mixed[np.minimum(n_in[mixed], n_out[mixed]) > 0]
+    if leaky.size:
+        seeds = np.zeros(grid.num_voxels, bool)
+        seeds[rim_flat] = np.isin(rim_region, leaky)
+        seed_sign = np.zeros(grid.num_voxels, np.int8)
+        seed_sign[rim_flat] = np.where(rim_inside, -1, 1)
+        nearest = nearest_seed(seeds.reshape(grid.shape)).ravel()
+        leaky_nodes = np.flatnonzero(np.isin(regions.ravel(), leaky))
+        return region_sign, leaky_nodes, seed_sign[nearest[leaky_nodes]]
+    return region_sign, np.empty(0, np.int64), np.empty(0, np.int8)
+
+
+@njit(cache=True, inline="always")
+def _triangle_distance_sq(px, py, pz, tri):
+    cx, cy, cz, _ = closest_point_feature(px, py, pz, tri)
+    return (px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2
+
+
+@njit(cache=True, parallel=True)
+def _distance_to_labels(tri_grid, tris, origin, h, shape):
+    """Distance from every node to the triangle it is labelled with, (n,) float32, mm."""
+    n = tri_grid.shape[0]
+    out = np.empty(n, np.float32)
+    ny = shape[1]
+    nz = shape[2]
+    for f in prange(n):
+        i = f // (ny * nz)
+        j = (f // nz) % ny
+        k = f % nz
+        out[f] = np.sqrt(_triangle_distance_sq(origin[0] + h * i, origin[1] + h * j, origin[2] + h * k,
+                                               tris[tri_grid[f]]))
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_out):
+    """One Jacobi sweep: a node takes a face-neighbour's triangle when that one is closer.
+
+    Nodes farther than ``limit`` (mm) are copied unchanged.
+    """
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    for i_ in prange(nx):
+        i = np.int64(i_)
+        px = origin[0] + h * i
+        for j in range(ny):
+            py = origin[1] + h * j
+            for k in range(nz):
+                f = (i * ny + j) * nz + k
+                best_tri = tri_grid[f]
+                best = dist[f]
+                if best <= limit:
+                    pz = origin[2] + h * k
+                    best_sq = best * best
+                    for axis in range(3):
+                        for step in (-1, 1):
+                            ii, jj, kk = i, j, k
+                            if axis == 0:
+                                ii += step
+                                if ii < 0 or ii >= nx:
+                                    continue
+                            elif axis == 1:
+                                jj += step
+                                if jj < 0 or jj >= ny:
+                                    continue
+                            else:
+                                kk += step
+                                if kk < 0 or kk >= nz:
+                                    continue
+                            cand = tri_grid[(ii * ny + jj) * nz + kk]
+                            if cand == best_tri:
+                                continue
+                            d = _triangle_distance_sq(px, py, pz, tris[cand])
+                            if d < best_sq:
+                                best_sq = d
+                                best_tri = cand
+                    best = np.sqrt(best_sq)
+                tri_out[f] = best_tri
+                dist_out[f] = best
