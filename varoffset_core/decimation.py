@@ -7,9 +7,14 @@ priority queue, area-weighted plane quadrics and three guards per collapse:
 * topology: the link condition (the two end vertices share exactly the two
   opposite vertices of the edge's faces) and no vertex of valence below 3, so
   a closed two-manifold stays one;
-* shape: no face around the edge turns by more than about 78° or degenerates;
+* shape: no face around the edge turns by more than about 78° or degenerates,
+  and where the new fan folds (two of its faces facing apart, as round the end
+  of a slit) none of its faces crosses another or a face of the ring around it;
 * error: the area-weighted RMS distance from the new vertex to the planes of
-  all original faces merged into it stays below ``max_error`` (mm).
+  all original faces merged into it stays below ``max_error`` (mm), and so
+  does its distance to the plane of every face around the edge now (the RMS
+  alone lets a vertex slide off small, sharply turned faces such as the end
+  of a slit).
 
 The libraries on PyPI do not offer this combination: fast-simplification
 (Fast-Quadric-Mesh-Simplification) has neither an error bound nor the link
@@ -22,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from .mesh_checks import triangles_cross
 
 FLIP_COS = 0.2
 MAX_VALENCE = 256
@@ -211,6 +218,11 @@ def _decimate(vertices, faces, target, max_error):
     nb = np.empty(MAX_VALENCE, np.int64)
     shared = np.empty(MAX_VALENCE, np.int64)
     newp = np.empty(3)
+    fan_ids = np.empty((MAX_VALENCE, 3), np.int64)
+    fan_pts = np.empty((MAX_VALENCE, 3, 3))
+    fan_n = np.empty((MAX_VALENCE, 3))
+    ring_ids = np.empty(3, np.int64)
+    ring_pts = np.empty((3, 3))
     while live > target and size > 0:
         top, size = _heap_pop(hc, ha, hb, hsa, hsb, size)
         a = top[1]
@@ -278,6 +290,8 @@ def _decimate(vertices, faces, target, max_error):
             continue
         newp[0], newp[1], newp[2] = x, y, z
         ok = True
+        n_fan = 0
+        folded = False
         for end in range(2):
             v = a if end == 0 else b
             other = b if end == 0 else a
@@ -292,14 +306,62 @@ def _decimate(vertices, faces, target, max_error):
                 nx, ny, nz = _face_normal(p0, p1, p2)
                 lo = np.sqrt(ox * ox + oy * oy + oz * oz)
                 ln = np.sqrt(nx * nx + ny * ny + nz * nz)
-                if ln <= 1e-12 * max(lo, 1e-300) or ln == 0.0:
+                if ln <= 1e-12 * max(lo, 1e-300) or ln == 0.0 or lo == 0.0:
+                    ok = False
+                    break
+                offset = (ox * (x - V[v, 0]) + oy * (y - V[v, 1]) + oz * (z - V[v, 2])) / lo
+                if abs(offset) > max_error:
                     ok = False
                     break
                 if (ox * nx + oy * ny + oz * nz) < FLIP_COS * lo * ln:
                     ok = False
                     break
+                for c in range(3):
+                    fan_ids[n_fan, c] = a if F[f, c] == b else F[f, c]
+                fan_pts[n_fan, 0] = p0
+                fan_pts[n_fan, 1] = p1
+                fan_pts[n_fan, 2] = p2
+                fan_n[n_fan, 0], fan_n[n_fan, 1], fan_n[n_fan, 2] = nx / ln, ny / ln, nz / ln
+                for t in range(n_fan):
+                    if fan_n[t, 0] * fan_n[n_fan, 0] + fan_n[t, 1] * fan_n[n_fan, 1] + fan_n[t, 2] * fan_n[n_fan, 2] < 0:
+                        folded = True
+                n_fan += 1
             if not ok:
                 break
+        if ok and folded:
+            for s1 in range(n_fan):
+                for s2 in range(s1 + 1, n_fan):
+                    if triangles_cross(fan_pts[s1], fan_ids[s1], fan_pts[s2], fan_ids[s2]):
+                        ok = False
+                        break
+                if not ok:
+                    break
+            # faces around the fan's rim vertices
+            for s3 in range(n_a + n_b):
+                if not ok:
+                    break
+                w = na[s3] if s3 < n_a else nb[s3 - n_a]
+                if w == a or w == b:
+                    continue
+                for r in range(tstart[w], tstart[w] + tcount[w]):
+                    g = ref_face[r]
+                    if not face_alive[g]:
+                        continue
+                    touches = False
+                    for c in range(3):
+                        if F[g, c] == a or F[g, c] == b:
+                            touches = True
+                    if touches:
+                        continue
+                    for c in range(3):
+                        ring_ids[c] = F[g, c]
+                        ring_pts[c] = V[F[g, c]]
+                    for s1 in range(n_fan):
+                        if triangles_cross(fan_pts[s1], fan_ids[s1], ring_pts, ring_ids):
+                            ok = False
+                            break
+                    if not ok:
+                        break
         if not ok:
             continue
         # collapse b into a

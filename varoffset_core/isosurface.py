@@ -34,6 +34,7 @@ from .grid import VoxelGrid
 
 SLIT_VALUE_VOXELS = 0.5
 SLIT_NEIGHBOUR_VOXELS = -1.4
+NODE_SNAP_VOXELS = 1e-3
 
 
 class CutField(NamedTuple):
@@ -219,7 +220,10 @@ def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid):
     Parameters
     ----------
     field : (nx, ny, nz) float32, mm
-        Negative inside; positive on the grid border.
+        Negative inside; positive on the grid border. Values within a
+        thousandth of a voxel of zero are read as that much outside, so no
+        vertex falls on (or numerically next to) a node, where marching cubes
+        would make degenerate, non-manifold triangles.
     grid : VoxelGrid
 
     Returns
@@ -239,6 +243,11 @@ def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid):
     if not inside.any() or inside.all():
         raise RuntimeError("No surface found: the offset field does not change sign on the grid")
     h = grid.voxel_size
+    snap = np.float32(NODE_SNAP_VOXELS * h)
+    near = np.abs(field) < snap
+    if near.any():
+        field = field.copy()
+        field[near] = snap
     verts, faces, _, _ = marching_cubes(field, level=0.0, spacing=(h, h, h), gradient_direction="ascent",
                                         method="lewiner", allow_degenerate=False)
     vertices = verts.astype(np.float64) + grid.origin_array

@@ -133,33 +133,58 @@ def _segment_crosses(p, q, a, b, c):
 
 
 @njit(cache=True)
-def _pair_intersects(V, fa, fb):
+def triangles_cross(pa, ia, pb, ib):
+    """Whether two triangles of one mesh intersect improperly.
+
+    Parameters
+    ----------
+    pa, pb : (3, 3) float64
+        Corner positions.
+    ia, ib : (3,) int64
+        Corner vertex ids (shared ids mark shared corners).
+
+    Returns
+    -------
+    bool
+        An edge of one crosses the other (edges through a shared corner
+        excepted), or, for two faces on one edge, they fold onto each other.
+    """
     shared = 0
     for i in range(3):
         for j in range(3):
-            if fa[i] == fb[j]:
+            if ia[i] == ib[j]:
                 shared += 1
     if shared >= 2:
-        na = np.cross(V[fa[1]] - V[fa[0]], V[fa[2]] - V[fa[0]])
-        nb = np.cross(V[fb[1]] - V[fb[0]], V[fb[2]] - V[fb[0]])
+        na = np.cross(pa[1] - pa[0], pa[2] - pa[0])
+        nb = np.cross(pb[1] - pb[0], pb[2] - pb[0])
         la = np.sqrt((na * na).sum())
         lb = np.sqrt((nb * nb).sum())
         return la > 0 and lb > 0 and (na * nb).sum() < -0.9999 * la * lb
     for e in range(3):
-        p = fa[e]
-        q = fa[(e + 1) % 3]
-        if p == fb[0] or p == fb[1] or p == fb[2] or q == fb[0] or q == fb[1] or q == fb[2]:
+        p = ia[e]
+        q = ia[(e + 1) % 3]
+        if p == ib[0] or p == ib[1] or p == ib[2] or q == ib[0] or q == ib[1] or q == ib[2]:
             continue
-        if _segment_crosses(V[p], V[q], V[fb[0]], V[fb[1]], V[fb[2]]):
+        if _segment_crosses(pa[e], pa[(e + 1) % 3], pb[0], pb[1], pb[2]):
             return True
     for e in range(3):
-        p = fb[e]
-        q = fb[(e + 1) % 3]
-        if p == fa[0] or p == fa[1] or p == fa[2] or q == fa[0] or q == fa[1] or q == fa[2]:
+        p = ib[e]
+        q = ib[(e + 1) % 3]
+        if p == ia[0] or p == ia[1] or p == ia[2] or q == ia[0] or q == ia[1] or q == ia[2]:
             continue
-        if _segment_crosses(V[p], V[q], V[fa[0]], V[fa[1]], V[fa[2]]):
+        if _segment_crosses(pb[e], pb[(e + 1) % 3], pa[0], pa[1], pa[2]):
             return True
     return False
+
+
+@njit(cache=True)
+def _pair_intersects(V, fa, fb):
+    pa = np.empty((3, 3))
+    pb = np.empty((3, 3))
+    for c in range(3):
+        pa[c] = V[fa[c]]
+        pb[c] = V[fb[c]]
+    return triangles_cross(pa, fa, pb, fb)
 
 
 @njit(cache=True, parallel=True)

@@ -174,21 +174,52 @@ def postprocess_mesh(vertices, faces, part_vertices, body_probe_points, target_f
             notes.append(f"smoothing undone at {reverted} vertices where it made faces cross")
         crossing = self_intersecting_faces(dv, df)
     report(progress, "postprocess", 0.7)
-    shells = shell_report(dv, df)
+    checks = check_offset_mesh(dv, df, part_vertices, require_all_inside, crossing=crossing)
+    report(progress, "postprocess", 1.0)
+    return PostprocessResult(dv, df, dropped, dropped_volume, worst, 0, checks["part_inside_fraction"],
+                             checks["shells"], checks["genus"], notes)
+
+
+def check_offset_mesh(vertices, faces, part_vertices, require_all_inside: bool = True, crossing=None) -> dict:
+    """The final checks of an offset mesh; raise if one fails.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, mm
+    faces : (m, 3) int
+    part_vertices : (k, 3) float, mm
+        Must lie inside.
+    require_all_inside : bool
+        True: every part vertex; False: 99% (open or broken input).
+    crossing : (m,) bool, optional
+        Self-intersecting faces if already known.
+
+    Returns
+    -------
+    dict
+        ``shells``, ``genus`` (list), ``volume`` (mm³), ``part_inside_fraction``.
+
+    Raises
+    ------
+    GeometryCheckError
+        Not closed and outward, crossing itself, or leaving part of the part outside.
+    """
+    shells = shell_report(vertices, faces)
     if not shells.closed:
         raise GeometryCheckError(
             f"the offset mesh is not closed ({shells.boundary_edges} boundary, {shells.nonmanifold_edges} "
             f"non-manifold, {shells.misoriented_edges} misoriented edges) — retry with another --resolution")
     if np.any(shells.volumes <= 0):
         raise GeometryCheckError("a shell of the offset mesh is turned inside out — retry with another --resolution")
+    if crossing is None:
+        crossing = self_intersecting_faces(vertices, faces)
     if crossing.any():
         raise GeometryCheckError(f"the offset mesh crosses itself at {int(crossing.sum())} faces — "
                                  "retry with a smaller --max-error or another --resolution")
-    fraction, _ = inside_fraction(dv, df, part_vertices)
+    fraction, _ = inside_fraction(vertices, faces, part_vertices)
     needed = 1.0 if require_all_inside else 0.99
     if fraction < needed:
         raise GeometryCheckError(f"only {100 * fraction:.2f}% of the part's vertices are inside the offset "
                                  f"(needed {100 * needed:.0f}%) — raise --min-offset or --resolution")
-    report(progress, "postprocess", 1.0)
-    return PostprocessResult(dv, df, dropped, dropped_volume, worst, 0, fraction, shells.shells,
-                             [int(g) for g in shells.genus], notes)
+    return {"shells": shells.shells, "genus": [int(g) for g in shells.genus],
+            "volume": float(shells.volumes.sum()), "part_inside_fraction": fraction}

@@ -1,0 +1,195 @@
+"""The ``varoffset`` command line.
+
+Exit codes: 0 success; 2 bad arguments or bad input (the last line on stderr is
+``varoffset: error: WHAT IS WRONG — WHAT TO DO``); 1 an internal failure.
+``add_offset_options`` and ``params_from_args`` are shared with the MeshLab
+and FreeCAD command lines, so every face takes the same options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import warnings
+
+OUTPUT_SUFFIXES = (".stl", ".ply", ".obj", ".off")
+PROG = "varoffset"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the project's one-line error format."""
+
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {message} — see {self.prog} --help\n")
+
+
+def add_offset_options(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``OffsetParams`` (same names and defaults) to a parser."""
+    from .params import OffsetParams
+
+    d = OffsetParams()
+    g = parser.add_argument_group("grid")
+    size = g.add_mutually_exclusive_group()
+    size.add_argument("--resolution", type=int, default=d.resolution, metavar="N",
+                      help="voxels along the grid's longest axis (default %(default)s)")
+    size.add_argument("--voxel-size", type=float, default=None, metavar="MM",
+                      help="voxel size in mm, instead of --resolution")
+    g.add_argument("--scale", type=float, default=d.scale, metavar="S",
+                   help="multiply the input coordinates (1000 for metres, 25.4 for inches; default %(default)s)")
+    g.add_argument("--max-memory-gb", type=float, default=None, metavar="G",
+                   help="refuse runs estimated above this (default: 80%% of the available memory)")
+    o = parser.add_argument_group("offset")
+    o.add_argument("--radius-map", default=d.radius_map, metavar="SPEC",
+                   help="thickness -> radius: 'paper' (default; our reading of the paper's Section 4.2: walls up to "
+                        "2 mm get 10 mm, 4 mm and more get 6 mm, linear between), 'constant:R' or "
+                        "'table:t1=r1,t2=r2,...' (mm)")
+    o.add_argument("--min-offset", type=float, default=None, metavar="MM", help="smallest radius (clamp)")
+    o.add_argument("--max-offset", type=float, default=None, metavar="MM", help="largest radius (clamp)")
+    o.add_argument("--rays", type=int, default=d.rays, metavar="N",
+                   help="shape diameter rays per sample (default %(default)s)")
+    m = parser.add_argument_group("medial-axis cut")
+    m.add_argument("--no-medial-axis", action="store_true", help="no cut: the conventional offset")
+    m.add_argument("--medial-threshold", type=float, default=d.medial_threshold, metavar="E",
+                   help="Laplacian threshold in voxel units (default %(default)s)")
+    m.add_argument("--medial-min-distance", type=float, default=d.medial_min_distance, metavar="MM",
+                   help="no cut nearer the part than this (raised to 2 voxels; default %(default)s)")
+    m.add_argument("--no-stair-connect", action="store_true",
+                   help="skip stair-connect (for experiments: the cut then leaks)")
+    p = parser.add_argument_group("post-processing")
+    p.add_argument("--target-faces", type=int, default=d.target_faces, metavar="N",
+                   help="decimation target (default %(default)s)")
+    p.add_argument("--max-error", type=float, default=None, metavar="MM",
+                   help="surface deviation allowed to decimation and smoothing (default 0.2 voxel)")
+    p.add_argument("--smooth-iterations", type=int, default=d.smooth_iterations, metavar="N",
+                   help="Laplacian smoothing iterations (default %(default)s)")
+    p.add_argument("--no-postprocess", action="store_true",
+                   help="write the raw marching cubes mesh (no decimation, smoothing or checks)")
+    i = parser.add_argument_group("inner offset")
+    i.add_argument("--inner-offset", type=float, default=None, metavar="MM",
+                   help="depth of the inner offset surface (capped at 0.4 of the local thickness)")
+
+
+def params_from_args(args):
+    """``OffsetParams`` from parsed options (raises ParameterError on bad values)."""
+    from .params import OffsetParams
+
+    return OffsetParams(
+        resolution=args.resolution, voxel_size=args.voxel_size, radius_map=args.radius_map,
+        min_offset=args.min_offset, max_offset=args.max_offset, medial_axis=not args.no_medial_axis,
+        medial_threshold=args.medial_threshold, medial_min_distance=args.medial_min_distance,
+        stair_connect=not args.no_stair_connect, rays=args.rays, target_faces=args.target_faces,
+        max_error=args.max_error, smooth_iterations=args.smooth_iterations, inner_offset=args.inner_offset,
+        scale=args.scale, max_memory_gb=args.max_memory_gb, postprocess=not args.no_postprocess)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``varoffset`` argument parser."""
+    parser = _Parser(
+        prog=PROG,
+        description="Variable offset solid around a molded part, following its wall thickness and cut along "
+                    "its outer medial axis. Lengths in mm.",
+        epilog="Exit codes: 0 success, 2 bad arguments or input, 1 internal failure.")
+    parser.add_argument("input", metavar="INPUT", help="part: STL, OBJ, PLY, OFF, 3MF or STEP")
+    parser.add_argument("-o", "--output", required=True, metavar="OUTPUT",
+                        help="offset mesh: .stl, .ply, .obj or .off")
+    add_offset_options(parser)
+    parser.add_argument("--inner-output", metavar="PATH", help="where to write the inner offset mesh")
+    parser.add_argument("--report", metavar="REPORT.json", help="write the run's figures as JSON")
+    parser.add_argument("--fields", metavar="FIELDS.npz", help="write the grids and samples as NPZ")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    return parser
+
+
+def fail(message: str, code: int = 2, prog: str = PROG):
+    """Print the one-line error and exit."""
+    sys.stderr.write(f"{prog}: error: {message}\n")
+    sys.stderr.flush()
+    raise SystemExit(code)
+
+
+def check_output_path(path: str, what: str = "--output", suffixes=OUTPUT_SUFFIXES, prog: str = PROG) -> None:
+    """Exit 2 unless ``path`` has a known extension and a writable folder."""
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix not in suffixes:
+        fail(f"{what} {path!r} has an unknown extension {suffix or '(none)'!r} — use one of "
+             + ", ".join(suffixes), prog=prog)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        fail(f"{what} folder {folder!r} does not exist — create it first", prog=prog)
+
+
+def write_fields(path: str, fields: dict) -> None:
+    """Save the result's fields as an uncompressed NPZ."""
+    import numpy as np
+
+    np.savez(path, **{k: np.asarray(v) for k, v in fields.items()})
+
+
+def run_with_errors(function, prog: str = PROG):
+    """Run ``function()``; turn the project's errors into the one-line form and exit code 2."""
+    from .errors import VarOffsetError
+
+    try:
+        return function()
+    except VarOffsetError as exc:
+        fail(str(exc), prog=prog)
+    except MemoryError:
+        fail("ran out of memory — lower --resolution or raise --voxel-size", prog=prog)
+    except KeyboardInterrupt:
+        fail("interrupted", code=130, prog=prog)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    sys.stderr.write(f"{PROG}: warning: {message}\n")
+
+
+def main(argv=None) -> int:
+    """Entry point of ``varoffset``."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    check_output_path(args.output)
+    if (args.inner_offset is None) != (args.inner_output is None):
+        fail("--inner-offset and --inner-output go together — give both or neither")
+    if args.inner_output:
+        check_output_path(args.inner_output, "--inner-output")
+    for name in ("report", "fields"):
+        value = getattr(args, name)
+        if value and not os.path.isdir(os.path.dirname(os.path.abspath(value))):
+            fail(f"--{name} folder {os.path.dirname(os.path.abspath(value))!r} does not exist — create it first")
+    warnings.showwarning = _show_warning
+
+    def job():
+        from .pipeline import compute_offset
+        from .progress import TerminalProgress
+
+        params = params_from_args(args)
+        progress = TerminalProgress(sys.stderr) if (sys.stderr.isatty() and not args.quiet) else None
+        try:
+            result = compute_offset(args.input, params, progress=progress)
+        finally:
+            if progress is not None:
+                progress.close()
+        result.mesh.export(args.output)
+        if args.inner_output and result.inner_mesh is not None:
+            result.inner_mesh.export(args.inner_output)
+        if args.report:
+            with open(args.report, "w") as fh:
+                json.dump(result.report, fh, indent=2)
+        if args.fields:
+            write_fields(args.fields, result.fields)
+        if not args.quiet:
+            r = result.report
+            sys.stderr.write(
+                f"{PROG}: {r['output']['triangles']} triangles, thickness {r['thickness']['min'] or 0:.2f}–"
+                f"{r['thickness']['max'] or 0:.2f} mm, radius {r['radius']['min']:.2f}–{r['radius']['max']:.2f} mm, "
+                f"{r['timings_s']['total']:.1f} s -> {args.output}\n")
+        return 0
+
+    return run_with_errors(job)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
