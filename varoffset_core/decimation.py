@@ -7,9 +7,19 @@ priority queue, area-weighted plane quadrics and three guards per collapse:
 * topology: the link condition (the two end vertices share exactly the two
   opposite vertices of the edge's faces) and no vertex of valence below 3, so
   a closed two-manifold stays one;
-* shape: no face around the edge turns by more than about 78° or degenerates,
+* shape: no face around the edge turns by more than about 78° or degenerates
+  (quality below 0.02); a sliver (quality below 0.1), whose normal means
+  little, is compared with the mean normal of the faces around the edge instead,
+  and a collapse that would leave a face below a quality of 0.3 (4√3·area /
+  Σ edge², 1 for equilateral) and worse than before is postponed, its cost
+  raised in proportion (as MeshLab's quality threshold does) — Comsol meshes
+  long slivers badly;
   and where the new fan folds (two of its faces facing apart, as round the end
   of a slit) none of its faces crosses another or a face of the ring around it;
+A collapse refused for its shape goes back into the queue at four times its
+cost, up to three times, so that refusals among the irregular triangles of
+marching cubes are tried again once neighbouring collapses have changed them.
+
 * error: the area-weighted RMS distance from the new vertex to the planes of
   all original faces merged into it stays below ``max_error`` (mm), and so
   does its distance to the plane of every face around the edge now (the RMS
@@ -31,7 +41,15 @@ from numba import njit
 from .mesh_checks import triangles_cross
 
 FLIP_COS = 0.2
+FOLD_COS = -0.5
+MIN_QUALITY = 0.3
+DEGENERATE_QUALITY = 0.02
+SLIVER_QUALITY = 0.1
+QUALITY_PENALTY = 0.1
+MAX_TRIES = 3
+RETRY_FACTOR = 4.0
 MAX_VALENCE = 256
+LAST_STATS: dict = {}
 
 
 @njit(cache=True, inline="always")
@@ -67,7 +85,7 @@ def _placement(q, va, vb):
         x = (c00 * b0 + c01 * b1 + c02 * b2) / det
         y = (c01 * b0 + c11 * b1 + c12 * b2) / det
         z = (c02 * b0 + c12 * b1 + c22 * b2) / det
-        if (x - mx) ** 2 + (y - my) ** 2 + (z - mz) ** 2 <= length2:
+        if (x - mx) ** 2 + (y - my) ** 2 + (z - mz) ** 2 <= 0.25 * length2:
             e = _quadric_error(q, x, y, z)
             if e < best:
                 best, best_x, best_y, best_z = e, x, y, z
@@ -82,40 +100,39 @@ def _placement(q, va, vb):
 
 
 @njit(cache=True)
-def _heap_push(cost, ea, eb, sa, sb, size, c, a, b, va, vb):
+def _heap_push(cost, item, size, c, a, b, va, vb, tries):
+    """Push onto a binary min-heap: ``cost`` (k,) and ``item`` (k, 5) = edge ends, their versions, tries."""
     if size == cost.shape[0]:
         grow = cost.shape[0] * 2
         cost2 = np.empty(grow)
-        ea2 = np.empty(grow, np.int64)
-        eb2 = np.empty(grow, np.int64)
-        sa2 = np.empty(grow, np.int64)
-        sb2 = np.empty(grow, np.int64)
+        item2 = np.empty((grow, 5), np.int64)
         cost2[:size] = cost[:size]
-        ea2[:size] = ea[:size]
-        eb2[:size] = eb[:size]
-        sa2[:size] = sa[:size]
-        sb2[:size] = sb[:size]
-        cost, ea, eb, sa, sb = cost2, ea2, eb2, sa2, sb2
+        item2[:size] = item[:size]
+        cost, item = cost2, item2
     i = size
-    cost[i], ea[i], eb[i], sa[i], sb[i] = c, a, b, va, vb
+    cost[i] = c
+    item[i, 0], item[i, 1], item[i, 2], item[i, 3], item[i, 4] = a, b, va, vb, tries
     while i > 0:
         parent = (i - 1) // 2
         if cost[parent] <= cost[i]:
             break
         cost[i], cost[parent] = cost[parent], cost[i]
-        ea[i], ea[parent] = ea[parent], ea[i]
-        eb[i], eb[parent] = eb[parent], eb[i]
-        sa[i], sa[parent] = sa[parent], sa[i]
-        sb[i], sb[parent] = sb[parent], sb[i]
+        for k in range(5):
+            item[i, k], item[parent, k] = item[parent, k], item[i, k]
         i = parent
-    return cost, ea, eb, sa, sb, size + 1
+    return cost, item, size + 1
 
 
 @njit(cache=True)
-def _heap_pop(cost, ea, eb, sa, sb, size):
-    top = (cost[0], ea[0], eb[0], sa[0], sb[0])
+def _heap_pop(cost, item, size, out):
+    """Pop the cheapest entry into ``out`` (5,); returns its cost and the new size."""
+    top = cost[0]
+    for k in range(5):
+        out[k] = item[0, k]
     size -= 1
-    cost[0], ea[0], eb[0], sa[0], sb[0] = cost[size], ea[size], eb[size], sa[size], sb[size]
+    cost[0] = cost[size]
+    for k in range(5):
+        item[0, k] = item[size, k]
     i = 0
     while True:
         left = 2 * i + 1
@@ -127,12 +144,22 @@ def _heap_pop(cost, ea, eb, sa, sb, size):
         if cost[i] <= cost[child]:
             break
         cost[i], cost[child] = cost[child], cost[i]
-        ea[i], ea[child] = ea[child], ea[i]
-        eb[i], eb[child] = eb[child], eb[i]
-        sa[i], sa[child] = sa[child], sa[i]
-        sb[i], sb[child] = sb[child], sb[i]
+        for k in range(5):
+            item[i, k], item[child, k] = item[child, k], item[i, k]
         i = child
     return top, size
+
+
+@njit(cache=True)
+def _push_edge(Q, W, V, version, max_sq, cost, item, size, u, v):
+    """Queue the collapse of edge (u, v) if its quadric error is within the bound."""
+    qsum = Q[u] + Q[v]
+    x, y, z, e = _placement(qsum, V[u], V[v])
+    if e <= max_sq * (W[u] + W[v]):
+        lo = min(u, v)
+        hi = max(u, v)
+        return _heap_push(cost, item, size, e, lo, hi, version[lo], version[hi], 0)
+    return cost, item, size
 
 
 @njit(cache=True, inline="always")
@@ -140,6 +167,15 @@ def _face_normal(p0, p1, p2):
     ux, uy, uz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
     vx, vy, vz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
     return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+
+
+@njit(cache=True, inline="always")
+def _quality(p0, p1, p2, twice_area):
+    """4√3·area / sum of squared edges: 1 for an equilateral triangle, 0 for a degenerate one."""
+    l2 = ((p0[0] - p1[0]) ** 2 + (p0[1] - p1[1]) ** 2 + (p0[2] - p1[2]) ** 2
+          + (p1[0] - p2[0]) ** 2 + (p1[1] - p2[1]) ** 2 + (p1[2] - p2[2]) ** 2
+          + (p2[0] - p0[0]) ** 2 + (p2[1] - p0[1]) ** 2 + (p2[2] - p0[2]) ** 2)
+    return 2.0 * np.sqrt(3.0) * twice_area / l2 if l2 > 0.0 else 0.0
 
 
 @njit(cache=True)
@@ -163,6 +199,129 @@ def _rebuild_refs(faces, face_alive, n_vertices, capacity):
                 ref_face[fill[v]] = f
                 fill[v] += 1
     return ref_face, tstart, counts, total
+
+
+@njit(cache=True, inline="always")
+def _corner(V, idx, v, x, y, z):
+    if idx == v:
+        return x, y, z
+    return V[idx, 0], V[idx, 1], V[idx, 2]
+
+
+@njit(cache=True, inline="always")
+def _tri_quality(ax, ay, az, bx, by, bz, cx, cy, cz, twice_area):
+    l2 = ((ax - bx) ** 2 + (ay - by) ** 2 + (az - bz) ** 2 + (bx - cx) ** 2 + (by - cy) ** 2 + (bz - cz) ** 2
+          + (cx - ax) ** 2 + (cy - ay) ** 2 + (cz - az) ** 2)
+    return 3.4641016151377544 * twice_area / l2 if l2 > 0.0 else 0.0
+
+
+@njit(cache=True)
+def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_a, nb, n_b, max_error,
+               fan_ids, fan_pts, fan_n, ring_ids, ring_pts, stats):
+    """Shape checks of moving a and b to (x, y, z): returns (ok, worst new quality)."""
+    n_fan = 0
+    folded = False
+    worst_quality = 1.0
+    avg_x, avg_y, avg_z = 0.0, 0.0, 0.0
+    for end in range(2):
+        v = a if end == 0 else b
+        for r in range(tstart[v], tstart[v] + tcount[v]):
+            f = ref_face[r]
+            if not face_alive[f]:
+                continue
+            ox, oy, oz = _face_normal(V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
+            avg_x += ox
+            avg_y += oy
+            avg_z += oz
+    avg_len = np.sqrt(avg_x * avg_x + avg_y * avg_y + avg_z * avg_z)
+    for end in range(2):
+        v = a if end == 0 else b
+        other = b if end == 0 else a
+        for r in range(tstart[v], tstart[v] + tcount[v]):
+            f = ref_face[r]
+            if not face_alive[f]:
+                continue
+            i0, i1, i2 = F[f, 0], F[f, 1], F[f, 2]
+            if i0 == other or i1 == other or i2 == other:
+                continue
+            q0x, q0y, q0z = V[i0, 0], V[i0, 1], V[i0, 2]
+            q1x, q1y, q1z = V[i1, 0], V[i1, 1], V[i1, 2]
+            q2x, q2y, q2z = V[i2, 0], V[i2, 1], V[i2, 2]
+            p0x, p0y, p0z = _corner(V, i0, v, x, y, z)
+            p1x, p1y, p1z = _corner(V, i1, v, x, y, z)
+            p2x, p2y, p2z = _corner(V, i2, v, x, y, z)
+            ux, uy, uz = q1x - q0x, q1y - q0y, q1z - q0z
+            wx, wy, wz = q2x - q0x, q2y - q0y, q2z - q0z
+            ox, oy, oz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+            ux, uy, uz = p1x - p0x, p1y - p0y, p1z - p0z
+            wx, wy, wz = p2x - p0x, p2y - p0y, p2z - p0z
+            nx, ny, nz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+            lo = np.sqrt(ox * ox + oy * oy + oz * oz)
+            ln = np.sqrt(nx * nx + ny * ny + nz * nz)
+            if lo == 0.0 or ln <= 1e-12 * lo:
+                stats[6] += 1
+                return False, worst_quality
+            offset = (ox * (x - V[v, 0]) + oy * (y - V[v, 1]) + oz * (z - V[v, 2])) / lo
+            if abs(offset) > max_error:
+                stats[7] += 1
+                return False, worst_quality
+            old_quality = _tri_quality(q0x, q0y, q0z, q1x, q1y, q1z, q2x, q2y, q2z, lo)
+            if old_quality < SLIVER_QUALITY:
+                reference = (avg_x * nx + avg_y * ny + avg_z * nz) < FLIP_COS * avg_len * ln
+            else:
+                reference = (ox * nx + oy * ny + oz * nz) < FLIP_COS * lo * ln
+            if reference:
+                stats[8] += 1
+                return False, worst_quality
+            new_quality = _tri_quality(p0x, p0y, p0z, p1x, p1y, p1z, p2x, p2y, p2z, ln)
+            if new_quality < DEGENERATE_QUALITY:
+                stats[6] += 1
+                return False, worst_quality
+            if new_quality < worst_quality and new_quality < old_quality:
+                worst_quality = new_quality
+            fan_ids[n_fan, 0] = a if i0 == b else i0
+            fan_ids[n_fan, 1] = a if i1 == b else i1
+            fan_ids[n_fan, 2] = a if i2 == b else i2
+            fan_pts[n_fan, 0, 0], fan_pts[n_fan, 0, 1], fan_pts[n_fan, 0, 2] = p0x, p0y, p0z
+            fan_pts[n_fan, 1, 0], fan_pts[n_fan, 1, 1], fan_pts[n_fan, 1, 2] = p1x, p1y, p1z
+            fan_pts[n_fan, 2, 0], fan_pts[n_fan, 2, 1], fan_pts[n_fan, 2, 2] = p2x, p2y, p2z
+            nx /= ln
+            ny /= ln
+            nz /= ln
+            fan_n[n_fan, 0], fan_n[n_fan, 1], fan_n[n_fan, 2] = nx, ny, nz
+            if not folded:
+                for t in range(n_fan):
+                    if fan_n[t, 0] * nx + fan_n[t, 1] * ny + fan_n[t, 2] * nz < FOLD_COS:
+                        folded = True
+                        break
+            n_fan += 1
+    if not folded:
+        return True, worst_quality
+    for s1 in range(n_fan):
+        for s2 in range(s1 + 1, n_fan):
+            if triangles_cross(fan_pts[s1], fan_ids[s1], fan_pts[s2], fan_ids[s2]):
+                stats[9] += 1
+                return False, worst_quality
+    for s3 in range(n_a + n_b):
+        w = na[s3] if s3 < n_a else nb[s3 - n_a]
+        if w == a or w == b:
+            continue
+        for r in range(tstart[w], tstart[w] + tcount[w]):
+            g = ref_face[r]
+            if not face_alive[g]:
+                continue
+            g0, g1, g2 = F[g, 0], F[g, 1], F[g, 2]
+            if g0 == a or g0 == b or g1 == a or g1 == b or g2 == a or g2 == b:
+                continue
+            ring_ids[0], ring_ids[1], ring_ids[2] = g0, g1, g2
+            for c in range(3):
+                gi = ring_ids[c]
+                ring_pts[c, 0], ring_pts[c, 1], ring_pts[c, 2] = V[gi, 0], V[gi, 1], V[gi, 2]
+            for s1 in range(n_fan):
+                if triangles_cross(fan_pts[s1], fan_ids[s1], ring_pts, ring_ids):
+                    stats[9] += 1
+                    return False, worst_quality
+    return True, worst_quality
 
 
 @njit(cache=True)
@@ -194,10 +353,8 @@ def _decimate(vertices, faces, target, max_error):
 
     cap = 2 * m + 16
     hc = np.empty(cap)
-    ha = np.empty(cap, np.int64)
-    hb = np.empty(cap, np.int64)
-    hsa = np.empty(cap, np.int64)
-    hsb = np.empty(cap, np.int64)
+    hitem = np.empty((cap, 5), np.int64)
+    popped = np.empty(5, np.int64)
     size = 0
     qsum = np.empty(10)
     max_sq = max_error * max_error
@@ -206,14 +363,11 @@ def _decimate(vertices, faces, target, max_error):
             a = F[f, c]
             b = F[f, (c + 1) % 3]
             if a < b:
-                for i in range(10):
-                    qsum[i] = Q[a, i] + Q[b, i]
-                x, y, z, e = _placement(qsum, V[a], V[b])
-                if e <= max_sq * (W[a] + W[b]):
-                    hc, ha, hb, hsa, hsb, size = _heap_push(hc, ha, hb, hsa, hsb, size, e, a, b, 0, 0)
+                hc, hitem, size = _push_edge(Q, W, V, version, max_sq, hc, hitem, size, a, b)
 
     live = m
     worst = 0.0
+    stats = np.zeros(10, np.int64)
     na = np.empty(MAX_VALENCE, np.int64)
     nb = np.empty(MAX_VALENCE, np.int64)
     shared = np.empty(MAX_VALENCE, np.int64)
@@ -224,10 +378,12 @@ def _decimate(vertices, faces, target, max_error):
     ring_ids = np.empty(3, np.int64)
     ring_pts = np.empty((3, 3))
     while live > target and size > 0:
-        top, size = _heap_pop(hc, ha, hb, hsa, hsb, size)
-        a = top[1]
-        b = top[2]
-        if not vertex_alive[a] or not vertex_alive[b] or version[a] != top[3] or version[b] != top[4]:
+        cost, size = _heap_pop(hc, hitem, size, popped)
+        stats[0] += 1
+        a = popped[0]
+        b = popped[1]
+        tries = popped[4]
+        if not vertex_alive[a] or not vertex_alive[b] or version[a] != popped[2] or version[b] != popped[3]:
             continue
         if tcount[a] + tcount[b] >= MAX_VALENCE:
             continue
@@ -237,6 +393,8 @@ def _decimate(vertices, faces, target, max_error):
         n_shared = 0
         for r in range(tstart[a], tstart[a] + tcount[a]):
             f = ref_face[r]
+            if not face_alive[f]:
+                continue
             has_b = F[f, 0] == b or F[f, 1] == b or F[f, 2] == b
             if has_b:
                 shared[n_shared] = f
@@ -256,6 +414,8 @@ def _decimate(vertices, faces, target, max_error):
             continue
         for r in range(tstart[b], tstart[b] + tcount[b]):
             f = ref_face[r]
+            if not face_alive[f]:
+                continue
             for c in range(3):
                 v = F[f, c]
                 if v != b:
@@ -282,88 +442,51 @@ def _decimate(vertices, faces, target, max_error):
                         link_ok = False
                     break
         if not link_ok or common != 2 or n_a + n_b - 4 < 3:
+            stats[2] += 1
+            if tries < MAX_TRIES:
+                hc, hitem, size = _heap_push(hc, hitem, size, RETRY_FACTOR * cost + 1e-30, a, b, version[a],
+                                             version[b], tries + 1)
             continue
         for i in range(10):
             qsum[i] = Q[a, i] + Q[b, i]
         x, y, z, e = _placement(qsum, V[a], V[b])
         if e > max_sq * (W[a] + W[b]):
             continue
-        newp[0], newp[1], newp[2] = x, y, z
-        ok = True
-        n_fan = 0
-        folded = False
-        for end in range(2):
-            v = a if end == 0 else b
-            other = b if end == 0 else a
-            for r in range(tstart[v], tstart[v] + tcount[v]):
-                f = ref_face[r]
-                if F[f, 0] == other or F[f, 1] == other or F[f, 2] == other:
+        ok = False
+        worst_quality = 1.0
+        for candidate in range(4):
+            if candidate == 0:
+                cx, cy, cz, ce = x, y, z, e
+            elif candidate == 1:
+                cx, cy, cz = V[a, 0], V[a, 1], V[a, 2]
+            elif candidate == 2:
+                cx, cy, cz = V[b, 0], V[b, 1], V[b, 2]
+            else:
+                cx, cy, cz = 0.5 * (V[a, 0] + V[b, 0]), 0.5 * (V[a, 1] + V[b, 1]), 0.5 * (V[a, 2] + V[b, 2])
+            if candidate > 0:
+                if (cx == x and cy == y and cz == z):
                     continue
-                p0 = newp if F[f, 0] == v else V[F[f, 0]]
-                p1 = newp if F[f, 1] == v else V[F[f, 1]]
-                p2 = newp if F[f, 2] == v else V[F[f, 2]]
-                ox, oy, oz = _face_normal(V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
-                nx, ny, nz = _face_normal(p0, p1, p2)
-                lo = np.sqrt(ox * ox + oy * oy + oz * oz)
-                ln = np.sqrt(nx * nx + ny * ny + nz * nz)
-                if ln <= 1e-12 * max(lo, 1e-300) or ln == 0.0 or lo == 0.0:
-                    ok = False
-                    break
-                offset = (ox * (x - V[v, 0]) + oy * (y - V[v, 1]) + oz * (z - V[v, 2])) / lo
-                if abs(offset) > max_error:
-                    ok = False
-                    break
-                if (ox * nx + oy * ny + oz * nz) < FLIP_COS * lo * ln:
-                    ok = False
-                    break
-                for c in range(3):
-                    fan_ids[n_fan, c] = a if F[f, c] == b else F[f, c]
-                fan_pts[n_fan, 0] = p0
-                fan_pts[n_fan, 1] = p1
-                fan_pts[n_fan, 2] = p2
-                fan_n[n_fan, 0], fan_n[n_fan, 1], fan_n[n_fan, 2] = nx / ln, ny / ln, nz / ln
-                for t in range(n_fan):
-                    if fan_n[t, 0] * fan_n[n_fan, 0] + fan_n[t, 1] * fan_n[n_fan, 1] + fan_n[t, 2] * fan_n[n_fan, 2] < 0:
-                        folded = True
-                n_fan += 1
-            if not ok:
+                ce = max(_quadric_error(qsum, cx, cy, cz), 0.0)
+                if ce > max_sq * (W[a] + W[b]):
+                    continue
+            ok, worst_quality = _fan_check(cx, cy, cz, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_a,
+                                           nb, n_b, max_error, fan_ids, fan_pts, fan_n, ring_ids, ring_pts, stats)
+            if ok:
+                x, y, z, e = cx, cy, cz, ce
                 break
-        if ok and folded:
-            for s1 in range(n_fan):
-                for s2 in range(s1 + 1, n_fan):
-                    if triangles_cross(fan_pts[s1], fan_ids[s1], fan_pts[s2], fan_ids[s2]):
-                        ok = False
-                        break
-                if not ok:
-                    break
-            # faces around the fan's rim vertices
-            for s3 in range(n_a + n_b):
-                if not ok:
-                    break
-                w = na[s3] if s3 < n_a else nb[s3 - n_a]
-                if w == a or w == b:
-                    continue
-                for r in range(tstart[w], tstart[w] + tcount[w]):
-                    g = ref_face[r]
-                    if not face_alive[g]:
-                        continue
-                    touches = False
-                    for c in range(3):
-                        if F[g, c] == a or F[g, c] == b:
-                            touches = True
-                    if touches:
-                        continue
-                    for c in range(3):
-                        ring_ids[c] = F[g, c]
-                        ring_pts[c] = V[F[g, c]]
-                    for s1 in range(n_fan):
-                        if triangles_cross(fan_pts[s1], fan_ids[s1], ring_pts, ring_ids):
-                            ok = False
-                            break
-                    if not ok:
-                        break
         if not ok:
+            stats[3] += 1
+            if tries < MAX_TRIES:
+                hc, hitem, size = _heap_push(hc, hitem, size, RETRY_FACTOR * cost + 1e-30, a, b, version[a],
+                                             version[b], tries + 1)
             continue
+        if worst_quality < MIN_QUALITY and tries < MAX_TRIES:
+            stats[4] += 1
+            penalised = (e + QUALITY_PENALTY * max_sq * (W[a] + W[b])) * (MIN_QUALITY / max(worst_quality, 1e-3))
+            hc, hitem, size = _heap_push(hc, hitem, size, max(penalised, RETRY_FACTOR * cost + 1e-30), a, b,
+                                         version[a], version[b], tries + 1)
+            continue
+        stats[1] += 1
         # collapse b into a
         face_alive[shared[0]] = False
         face_alive[shared[1]] = False
@@ -399,12 +522,7 @@ def _decimate(vertices, faces, target, max_error):
             v = na[s] if s < n_a else nb[s - n_a]
             if v == a or v == b or not vertex_alive[v]:
                 continue
-            for i in range(10):
-                qsum[i] = Q[a, i] + Q[v, i]
-            px, py, pz, ev = _placement(qsum, V[a], V[v])
-            if ev <= max_sq * (W[a] + W[v]):
-                hc, ha, hb, hsa, hsb, size = _heap_push(hc, ha, hb, hsa, hsb, size, ev, min(a, v), max(a, v),
-                                                        version[min(a, v)], version[max(a, v)])
+            hc, hitem, size = _push_edge(Q, W, V, version, max_sq, hc, hitem, size, a, v)
     # compact
     remap = -np.ones(n, np.int64)
     count = 0
@@ -426,7 +544,8 @@ def _decimate(vertices, faces, target, max_error):
             for c in range(3):
                 out_f[k, c] = remap[F[f, c]]
             k += 1
-    return out_v, out_f, worst
+    stats[5] = size
+    return out_v, out_f, worst, stats
 
 
 def decimate(vertices, faces, target_faces: int, max_error: float):
@@ -457,8 +576,11 @@ def decimate(vertices, faces, target_faces: int, max_error: float):
     >>> len(f) <= 500 and err <= 0.05
     True
     """
-    v, f, worst = _decimate(np.ascontiguousarray(vertices, dtype=np.float64),
-                            np.ascontiguousarray(faces, dtype=np.int64), int(target_faces), float(max_error))
+    v, f, worst, stats = _decimate(np.ascontiguousarray(vertices, dtype=np.float64),
+                                   np.ascontiguousarray(faces, dtype=np.int64), int(target_faces), float(max_error))
+    LAST_STATS.update(dict(zip(("pops", "collapses", "link_refusals", "shape_refusals", "quality_postponed",
+                                "queue_left", "degenerate", "off_plane", "flipped", "crossing"),
+                               (int(x) for x in stats))))
     return v, f, float(worst)
 
 

@@ -34,7 +34,7 @@ from .grid import VoxelGrid
 
 SLIT_VALUE_VOXELS = 0.5
 SLIT_NEIGHBOUR_VOXELS = -1.4
-NODE_SNAP_VOXELS = 1e-3
+NODE_SNAP_VOXELS = 0.02
 
 
 class CutField(NamedTuple):
@@ -220,10 +220,10 @@ def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid):
     Parameters
     ----------
     field : (nx, ny, nz) float32, mm
-        Negative inside; positive on the grid border. Values within a
-        thousandth of a voxel of zero are read as that much outside, so no
-        vertex falls on (or numerically next to) a node, where marching cubes
-        would make degenerate, non-manifold triangles.
+        Negative inside; positive on the grid border. Values within 0.02
+        voxel of zero are read as that much outside, so no vertex falls on
+        (or numerically next to) a node, where marching cubes would make
+        degenerate, non-manifold triangles and slivers.
     grid : VoxelGrid
 
     Returns

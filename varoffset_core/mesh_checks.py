@@ -132,6 +132,13 @@ def _segment_crosses(p, q, a, b, c):
     return wa > 1e-9 and wb > 1e-9 and wc > 1e-9
 
 
+@njit(cache=True, inline="always")
+def _normal(p):
+    ux, uy, uz = p[1, 0] - p[0, 0], p[1, 1] - p[0, 1], p[1, 2] - p[0, 2]
+    vx, vy, vz = p[2, 0] - p[0, 0], p[2, 1] - p[0, 1], p[2, 2] - p[0, 2]
+    return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+
+
 @njit(cache=True)
 def triangles_cross(pa, ia, pb, ib):
     """Whether two triangles of one mesh intersect improperly.
@@ -155,11 +162,15 @@ def triangles_cross(pa, ia, pb, ib):
             if ia[i] == ib[j]:
                 shared += 1
     if shared >= 2:
-        na = np.cross(pa[1] - pa[0], pa[2] - pa[0])
-        nb = np.cross(pb[1] - pb[0], pb[2] - pb[0])
-        la = np.sqrt((na * na).sum())
-        lb = np.sqrt((nb * nb).sum())
-        return la > 0 and lb > 0 and (na * nb).sum() < -0.9999 * la * lb
+        ax, ay, az = _normal(pa)
+        bx, by, bz = _normal(pb)
+        la = np.sqrt(ax * ax + ay * ay + az * az)
+        lb = np.sqrt(bx * bx + by * by + bz * bz)
+        return la > 0 and lb > 0 and (ax * bx + ay * by + az * bz) < -0.9999 * la * lb
+    for c in range(3):
+        if (max(pa[0, c], pa[1, c], pa[2, c]) < min(pb[0, c], pb[1, c], pb[2, c])
+                or max(pb[0, c], pb[1, c], pb[2, c]) < min(pa[0, c], pa[1, c], pa[2, c])):
+            return False
     for e in range(3):
         p = ia[e]
         q = ia[(e + 1) % 3]
