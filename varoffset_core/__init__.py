@@ -7,6 +7,15 @@ Automatic Cooling Dimensioning" (2022). Lengths are millimetres throughout.
 >>> from varoffset_core import OffsetParams, compute_offset
 """
 
+import os as _os
+
+if not any(name.startswith("NUMBA_THREADING_LAYER") for name in _os.environ):
+    # pymeshlab bundles an older TBB than numba wants; prefer OpenMP so that the
+    # compiled kernels run the same whether or not pymeshlab was imported first.
+    import numba as _numba
+
+    _numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+
 from .errors import (Cancelled, GeometryCheckError, InputError, MemoryBudgetError, ParameterError,
                      VarOffsetError)
 from .grid import VoxelGrid
