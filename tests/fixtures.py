@@ -67,7 +67,7 @@ def rib_section(rib: float = 2.0, gaps: tuple = (6.0, 8.0), height: float = 20.0
 
 
 @functools.lru_cache(maxsize=None)
-def stepped_plate(thin: float = 1.5, thick: float = 5.0, width: float = 40.0, length: float = 40.0):
+def stepped_plate(thin: float = 1.5, thick: float = 5.0, width: float = 60.0, length: float = 60.0):
     """A plate whose thickness steps from ``thin`` (x < 0) to ``thick`` (x > 0), bottom at z = 0."""
     from build123d import Box, Pos
 

@@ -12,9 +12,9 @@ the rest of the outside (its mouth, its ends) they can still occur, so every
 cell touching a slit is made *well-composed* (Latecki, "3D well-composed
 pictures", 1997): a diagonal-only pair of inside corners gets one of them
 turned into slit (the one farther from the part, never nearer than the clamp
-minus a voxel) or, where that is not allowed, the slit corners of that cell
-are given back to the steel. Then the topology of the output is that of the
-6-connected voxel sets, with no ambiguity left to marching cubes.
+minus a voxel, and only next to the cut as it came from the medial-axis
+stage, so repairs never spread) or, where that is not allowed, the slit
+corners of that cell are given back to the steel.
 
 Finally the inside face-neighbours of slit voxels are raised to no less than
 ``-1.4 h``, so that along every grid edge marching cubes puts the slit wall
@@ -81,7 +81,7 @@ _FACES = np.array([[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2
 
 
 @njit(cache=True)
-def _well_compose(field, slit, offset, sdf, min_fill, slit_value, slit_steps, max_passes):
+def _well_compose(field, slit, offset, sdf, min_fill, slit_value, allowed, slit_steps, max_passes):
     nx, ny, nz = field.shape
     seen = np.zeros(field.shape, np.int32)
     cube_in = np.empty(8, np.bool_)
@@ -134,8 +134,7 @@ def _well_compose(field, slit, offset, sdf, min_fill, slit_value, slit_steps, ma
                     for q in range(8):
                         if not cube_in[q] and slit[ci[q], cj[q], ck[q]]:
                             n_slit += 1
-                    mixed = n_slit < 8 - n_in
-                    if mixed or slit_steps:
+                    if n_slit > 0 and (slit_steps or n_slit < 8 - n_in):
                         for q in range(4):
                             if cube_in[q] == cube_in[7 - q] and cube_in[q] == (n_in == 2):
                                 critical = True
@@ -148,7 +147,8 @@ def _well_compose(field, slit, offset, sdf, min_fill, slit_value, slit_steps, ma
                 if not critical:
                     continue
                 g = grow
-                if sdf[ci[g], cj[g], ck[g]] >= min_fill and offset[ci[g], cj[g], ck[g]] < slit_value:
+                if (sdf[ci[g], cj[g], ck[g]] >= min_fill and offset[ci[g], cj[g], ck[g]] < slit_value
+                        and allowed[ci[g], cj[g], ck[g]]):
                     field[ci[g], cj[g], ck[g]] = slit_value
                     slit[ci[g], cj[g], ck[g]] = True
                 else:
@@ -201,8 +201,9 @@ def cut_offset_field(offset: np.ndarray, medial: np.ndarray | None, voxel_size: 
         field[trapped] = np.minimum(np.asarray(offset, dtype=np.float32)[trapped], -h * 0.5)
         slit &= exterior
     if slit.any():
+        allowed = ndimage.binary_dilation(slit, ndimage.generate_binary_structure(3, 1))
         _well_compose(field, slit, np.asarray(offset, dtype=np.float32), np.asarray(part_sdf, dtype=np.float32),
-                      np.float32(min_fill), h * np.float32(SLIT_VALUE_VOXELS), bool(slit_steps), 16)
+                      np.float32(min_fill), h * np.float32(SLIT_VALUE_VOXELS), allowed, bool(slit_steps), 16)
         outside = field > 0
         trapped = outside & ~exterior_mask(outside)
         if trapped.any():

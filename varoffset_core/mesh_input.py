@@ -24,6 +24,7 @@ STEP_RELATIVE_TOLERANCE = 1.0 / 2000.0
 STEP_ANGULAR_TOLERANCE_RAD = 0.1
 SMALL_PART_MM = 1.0
 LARGE_PART_MM = 10_000.0
+INCH_LIKE_MM = 25.0
 
 _UNIT_TO_MM = {
     "micron": 1e-3, "microns": 1e-3, "micrometer": 1e-3, "micrometers": 1e-3,
@@ -254,14 +255,50 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     for b in range(n_bodies):
         used = vertices[np.unique(faces[body_of_face == b])]
         bounds.append(np.stack([used.min(axis=0), used.max(axis=0)]))
-    extent = float(np.ptp(vertices[np.unique(faces)], axis=0).max())
-    if extent < SMALL_PART_MM or extent > LARGE_PART_MM:
-        hint = "1000 if it is in metres, 25.4 if in inches" if extent < SMALL_PART_MM else "0.001 if it is in micrometres"
-        warnings.warn(f"{name} is {extent:.6g} mm across, which is unusual for a molded part — "
-                      f"if its units are not millimetres, pass --scale ({hint})", PartScaleWarning, stacklevel=2)
+    extents = np.ptp(vertices[np.unique(faces)], axis=0)
+    warning = unit_warning(extents)
+    if warning:
+        warnings.warn(f"{name} {warning}", PartScaleWarning, stacklevel=2)
     return PartMesh(vertices=vertices, faces=faces, face_normals=normals, body_of_face=body_of_face,
                     body_bounds=bounds, watertight=bool(oriented.is_watertight), boundary_edges=boundary,
                     units=units, flipped_bodies=flipped, source=source)
+
+
+def unit_warning(extents) -> str:
+    """Why a part's size suggests it is not in millimetres, or an empty string.
+
+    Parameters
+    ----------
+    extents : (3,) float
+        Bounding box size in (assumed) mm.
+
+    Returns
+    -------
+    str
+        A message naming ``--scale`` when the largest extent is under 1 mm or
+        over 10 000 mm, or when the part is under 25 mm and every extent is a
+        whole number of sixteenths (it reads like inches); else ``""``.
+
+    Examples
+    --------
+    >>> unit_warning([0.044, 0.014, 0.047])[:12]
+    'is 0.047 mm '
+    >>> unit_warning([145.3, 11.8, 129.8])
+    ''
+    """
+    extents = np.asarray(extents, dtype=np.float64)
+    largest = float(extents.max())
+    if largest < SMALL_PART_MM:
+        return (f"is {largest:.6g} mm across, which is unusual for a molded part — if its units are not "
+                "millimetres, pass --scale (1000 if it is in metres, 25.4 if in inches)")
+    if largest > LARGE_PART_MM:
+        return (f"is {largest:.6g} mm across, which is unusual for a molded part — if its units are not "
+                "millimetres, pass --scale (0.001 if it is in micrometres)")
+    sixteenths = extents * 16.0
+    if largest < INCH_LIKE_MM and np.all(np.abs(sixteenths - np.round(sixteenths)) <= 1e-4 * np.maximum(sixteenths, 1)):
+        return (f"is {' x '.join(f'{e:g}' for e in extents)} mm, small and in whole sixteenths, which reads like "
+                "inches — if it is in inches, pass --scale 25.4")
+    return ""
 
 
 def _orient_bodies(vertices, faces, body_of_face, n_bodies):

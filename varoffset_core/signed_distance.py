@@ -16,8 +16,8 @@ Three steps:
    wider than the band) is split by winding numbers at its rim.
 3. **Propagation**: outside the band, the distance to the closest point of the
    nearest band node, found by an exact Euclidean distance transform of the
-   band, then refined by sweeps in which each node takes the closer of its
-   face-neighbours' closest points (Danielsson-style vector propagation), so
+   band, then refined by sweeps in which each node takes the closest of its
+   26 neighbours' triangles (Danielsson-style vector propagation), so
    the distance is accurate to a small fraction of a voxel far from the part
    too — the Laplacian of the medial axis stage needs that.
 """
@@ -440,7 +440,7 @@ def _distance_to_labels(tri_grid, tris, origin, h, shape):
 
 @njit(cache=True, parallel=True)
 def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_out):
-    """One Jacobi sweep: a node takes a face-neighbour's triangle when that one is closer.
+    """One Jacobi sweep: a node takes a neighbour's triangle (26-neighbourhood) when that one is closer.
 
     Nodes farther than ``limit`` (mm) are copied unchanged.
     """
@@ -457,28 +457,25 @@ def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_o
                 if best <= limit:
                     pz = origin[2] + h * k
                     best_sq = best * best
-                    for axis in range(3):
-                        for step in (-1, 1):
-                            ii, jj, kk = i, j, k
-                            if axis == 0:
-                                ii += step
-                                if ii < 0 or ii >= nx:
-                                    continue
-                            elif axis == 1:
-                                jj += step
-                                if jj < 0 or jj >= ny:
-                                    continue
-                            else:
-                                kk += step
+                    for di in range(-1, 2):
+                        ii = i + di
+                        if ii < 0 or ii >= nx:
+                            continue
+                        for dj in range(-1, 2):
+                            jj = j + dj
+                            if jj < 0 or jj >= ny:
+                                continue
+                            for dk in range(-1, 2):
+                                kk = k + dk
                                 if kk < 0 or kk >= nz:
                                     continue
-                            cand = tri_grid[(ii * ny + jj) * nz + kk]
-                            if cand == best_tri:
-                                continue
-                            d = _triangle_distance_sq(px, py, pz, tris[cand])
-                            if d < best_sq:
-                                best_sq = d
-                                best_tri = cand
+                                cand = tri_grid[(ii * ny + jj) * nz + kk]
+                                if cand == best_tri:
+                                    continue
+                                d = _triangle_distance_sq(px, py, pz, tris[cand])
+                                if d < best_sq:
+                                    best_sq = d
+                                    best_tri = cand
                     best = np.sqrt(best_sq)
                 tri_out[f] = best_tri
                 dist_out[f] = best
