@@ -2,13 +2,17 @@
 
 The closed level set of the part's signed distance at depth
 ``min(depth, 0.4 · local thickness)`` inside the part. It is extracted on a
-grid of its own over the part's bounding box, at half the main voxel size,
-from the exact narrow-band distance (the band reaches past the deepest level),
-so its position is right to well below one main voxel; the 0.4 cap keeps the
-two sides of a thin wall apart.
+grid of its own over the part's bounding box, from the exact narrow-band
+distance (the band reaches past the deepest level), so its position is right
+to well below one main voxel. The 0.4 cap keeps the two sides of a thin wall
+apart, by a core of at least 0.2 of the wall; the grid is made fine enough to
+put two nodes across the core of the thinnest walls (5th percentile of the
+thickness), and never coarser than half the main voxel, within a voxel budget.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 
@@ -22,8 +26,12 @@ from .signed_distance import part_signed_distance
 THICKNESS_SHARE = 0.4
 
 
+class InnerOffsetResolutionWarning(UserWarning):
+    """The inner offset grid could not be made fine enough for the thinnest walls."""
+
+
 def inner_offset_surface(part, depth: float, thickness_at, voxel_size: float, max_voxels: int,
-                         target_faces: int, max_error: float):
+                         target_faces: int, max_error: float, thinnest_wall: float | None = None):
     """Closed surface at a thickness-capped depth inside the part.
 
     Parameters
@@ -34,12 +42,15 @@ def inner_offset_surface(part, depth: float, thickness_at, voxel_size: float, ma
     thickness_at : callable
         ``thickness_at(points (n, 3) mm) -> (n,) mm``.
     voxel_size : float, mm
-        Voxel size of the main grid; this grid uses half of it when it fits in ``max_voxels``.
+        Voxel size of the main grid; this grid uses at most half of it.
     max_voxels : int
+        Voxel budget of this grid.
     target_faces : int
         Decimation target.
     max_error : float, mm
         Decimation bound.
+    thinnest_wall : float, mm, optional
+        Wall thickness the grid must resolve (default: half a main voxel's worth of detail).
 
     Returns
     -------
@@ -54,10 +65,17 @@ def inner_offset_surface(part, depth: float, thickness_at, voxel_size: float, ma
         If no node lies that deep (walls too thin for the grid).
     """
     bounds = part.bounds
-    h = 0.5 * voxel_size
     extent = bounds[1] - bounds[0]
-    if np.prod(np.ceil(extent / h) + 7) > max_voxels:
-        h = voxel_size
+    h = 0.5 * voxel_size
+    if thinnest_wall is not None and thinnest_wall > 0:
+        core = max((1.0 - 2.0 * THICKNESS_SHARE) * thinnest_wall, thinnest_wall - 2.0 * depth)
+        h = min(h, 0.5 * core)
+    budget_h = (float(np.prod(extent + 7 * h)) / max_voxels) ** (1.0 / 3.0)
+    if budget_h > h:
+        warnings.warn(f"the inner offset needs voxels of {h:.3g} mm for the thinnest walls but the budget allows "
+                      f"{budget_h:.3g} mm — thin walls may leave gaps in it; lower --inner-offset or raise "
+                      "--max-memory-gb", InnerOffsetResolutionWarning, stacklevel=2)
+        h = budget_h
     grid = VoxelGrid.around_bounds(bounds, 0.0, voxel_size=h)
     band = depth / h + 2.0
     sd = part_signed_distance(part, grid, band_voxels=band, refine_limit=0.0)

@@ -24,7 +24,7 @@ STEP_RELATIVE_TOLERANCE = 1.0 / 2000.0
 STEP_ANGULAR_TOLERANCE_RAD = 0.1
 SMALL_PART_MM = 1.0
 LARGE_PART_MM = 10_000.0
-INCH_LIKE_MM = 25.0
+INCH_LIKE_MM = 10.0
 
 _UNIT_TO_MM = {
     "micron": 1e-3, "microns": 1e-3, "micrometer": 1e-3, "micrometers": 1e-3,
@@ -276,7 +276,7 @@ def unit_warning(extents) -> str:
     -------
     str
         A message naming ``--scale`` when the largest extent is under 1 mm or
-        over 10 000 mm, or when the part is under 25 mm and every extent is a
+        over 10 000 mm, or when the part is under 10 mm and every extent is a
         whole number of sixteenths (it reads like inches); else ``""``.
 
     Examples

@@ -26,6 +26,8 @@ from .surface_samples import SurfaceSamples, sample_surface_on_grid_lines
 
 MEDIAL_MIN_VOXELS = 2.0
 REFINE_MARGIN_VOXELS = 4.0
+INNER_VOXEL_SHARE = 2
+INNER_MIN_VOXELS = 16_000_000
 
 
 class MedialClampWarning(UserWarning):
@@ -224,9 +226,11 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     inner_mesh = None
     if params.inner_offset is not None:
         report(progress, "inner_offset", 0.0)
+        thinnest = float(np.percentile(result._thickness, 5)) if result._thickness is not None else None
         iv, iface, _ = inner_offset_surface(part, params.inner_offset, result.thickness_at, h,
-                                            max_voxels=grid.num_voxels, target_faces=params.target_faces,
-                                            max_error=0.5 * max_error)
+                                            max_voxels=max(INNER_VOXEL_SHARE * grid.num_voxels, INNER_MIN_VOXELS),
+                                            target_faces=params.target_faces, max_error=0.5 * max_error,
+                                            thinnest_wall=thinnest)
         inner_mesh = trimesh.Trimesh(iv, iface, process=False)
         report(progress, "inner_offset", 1.0)
         lap("inner_offset")

@@ -140,7 +140,7 @@ def sample_surface_on_grid_lines(triangles, face_normals, grid: VoxelGrid) -> Su
     Examples
     --------
     >>> import trimesh
-    >>> box = trimesh.creation.box((4, 4, 4))
+    >>> box = trimesh.creation.box((4.4, 4.4, 4.4))
     >>> grid = VoxelGrid(origin=(-3, -3, -3), voxel_size=1.0, shape=(7, 7, 7))
     >>> s = sample_surface_on_grid_lines(box.triangles, box.face_normals, grid)
     >>> len(s)  # 5 x 5 lines per axis, two faces each

@@ -1,0 +1,150 @@
+"""The ``varoffset`` command line: outputs, report, fields, and every bad-input case (exit 2, one error line)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from tests import fixtures
+
+ERROR_PREFIX = "varoffset: error:"
+
+
+def run_cli(*args, timeout=900):
+    env = dict(os.environ)
+    return subprocess.run([sys.executable, "-m", "varoffset_core", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+@pytest.fixture(scope="module")
+def plate_stl(tmp_path_factory):
+    path = tmp_path_factory.mktemp("in") / "plate.stl"
+    trimesh.creation.box((40.0, 30.0, 2.0)).export(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def rib_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("rib")
+    mesh, _ = fixtures.rib_section()
+    src = folder / "rib.stl"
+    mesh.export(src)
+    out = folder / "rib_offset.ply"
+    run = run_cli(src, "-o", out, "--resolution", 96, "--report", folder / "r.json", "--fields", folder / "f.npz",
+                  "--inner-offset", 0.5, "--inner-output", folder / "inner.stl", "--quiet")
+    return folder, run, mesh
+
+
+def test_run_writes_mesh_report_fields_and_inner(rib_run):
+    folder, run, mesh = rib_run
+    assert run.returncode == 0, run.stderr
+    offset = trimesh.load(folder / "rib_offset.ply", process=False)
+    assert offset.is_watertight and offset.volume > 0
+    report = json.loads((folder / "r.json").read_text())
+    for key in ("input.triangles", "input.watertight", "input.bodies", "input.units", "grid.shape",
+                "grid.voxel_size", "medial.min_distance", "medial.threshold", "medial.voxels", "thickness.min",
+                "thickness.median", "thickness.max", "radius.min", "radius.median", "radius.max",
+                "timings_s.signed_distance", "timings_s.medial_axis", "timings_s.shape_diameter",
+                "timings_s.offset_field", "timings_s.isosurface", "timings_s.postprocess", "timings_s.total",
+                "output.triangles", "output.watertight", "output.volume", "output.severed_pieces", "peak_memory_mb"):
+        node = report
+        for part in key.split("."):
+            assert part in node, key
+            node = node[part]
+    assert report["input"]["triangles"] == len(mesh.faces)
+    assert report["output"]["triangles"] == len(offset.faces)
+    assert abs(report["thickness"]["median"] - 2.0) < 0.5
+    fields = np.load(folder / "f.npz")
+    for name in ("origin", "voxel_size", "part_sdf", "medial_axis", "offset_field", "samples", "normals",
+                 "thickness", "radius"):
+        assert name in fields.files, name
+    assert fields["medial_axis"].dtype == bool and fields["medial_axis"].shape == fields["part_sdf"].shape
+    assert fields["samples"].shape[1] == 3 and len(fields["radius"]) == len(fields["samples"])
+    inner = trimesh.load(folder / "inner.stl", process=True)
+    assert inner.is_watertight
+    assert np.all(mesh.contains(inner.vertices[::50]))
+
+
+@pytest.mark.parametrize("suffix", [".stl", ".obj", ".off"])
+def test_output_formats(plate_stl, tmp_path, suffix):
+    out = tmp_path / f"o{suffix}"
+    run = run_cli(plate_stl, "-o", out, "--resolution", 48, "--radius-map", "constant:3", "--quiet")
+    assert run.returncode == 0, run.stderr
+    mesh = trimesh.load(out, process=True, force="mesh")
+    assert mesh.is_watertight
+    assert np.allclose(mesh.extents, [46, 36, 8], atol=0.8)
+
+
+def _random_bytes(tmp_path):
+    path = tmp_path / "noise.stl"
+    path.write_bytes(np.random.default_rng(0).integers(0, 256, 5000, dtype=np.uint8).tobytes())
+    return path
+
+
+def _nan_stl(tmp_path):
+    path = tmp_path / "nan.stl"
+    path.write_text("solid x\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 1 0 0\n"
+                    "   vertex nan 1 0\n  endloop\n endfacet\nendsolid x\n")
+    return path
+
+
+def _empty(tmp_path):
+    path = tmp_path / "empty.stl"
+    path.write_bytes(b"")
+    return path
+
+
+def _soup(tmp_path):
+    rng = np.random.default_rng(1)
+    tri = rng.uniform(0, 20, (50, 3, 3))
+    path = tmp_path / "soup.stl"
+    trimesh.Trimesh(tri.reshape(-1, 3), np.arange(150).reshape(-1, 3), process=False).export(path)
+    return path
+
+
+BAD = {
+    "missing file": (lambda tmp, plate: [tmp / "nope.stl", "-o", tmp / "o.stl"], "does not exist"),
+    "empty file": (lambda tmp, plate: [_empty(tmp), "-o", tmp / "o.stl"], "empty"),
+    "random bytes": (lambda tmp, plate: [_random_bytes(tmp), "-o", tmp / "o.stl"], ("cannot read", "no geometry")),
+    "NaN coordinates": (lambda tmp, plate: [_nan_stl(tmp), "-o", tmp / "o.stl"], "NaN"),
+    "no inside": (lambda tmp, plate: [_soup(tmp), "-o", tmp / "o.stl"], "no inside"),
+    "grid too large": (lambda tmp, plate: [plate, "-o", tmp / "o.stl", "--resolution", 20000], "GiB"),
+    "unknown radius map": (lambda tmp, plate: [plate, "-o", tmp / "o.stl", "--radius-map", "magic"],
+                           "unknown --radius-map"),
+    "negative offset": (lambda tmp, plate: [plate, "-o", tmp / "o.stl", "--min-offset", -2], "--min-offset"),
+    "unknown output extension": (lambda tmp, plate: [plate, "-o", tmp / "o.xyz"], "unknown extension"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_exits_2_with_one_error_line(case, tmp_path, plate_stl):
+    build, expected = BAD[case]
+    run = run_cli(*build(tmp_path, plate_stl), "--quiet", timeout=300)
+    assert run.returncode == 2, (run.returncode, run.stderr)
+    lines = run.stderr.strip().splitlines()
+    assert lines[-1].startswith(ERROR_PREFIX), run.stderr
+    assert " — " in lines[-1], lines[-1]
+    assert any(text in lines[-1] for text in ((expected,) if isinstance(expected, str) else expected)), lines[-1]
+    assert "Traceback" not in run.stderr
+
+
+def test_inner_offset_needs_its_output(plate_stl, tmp_path):
+    run = run_cli(plate_stl, "-o", tmp_path / "o.stl", "--inner-offset", 1)
+    assert run.returncode == 2 and "--inner-output" in run.stderr.strip().splitlines()[-1]
+
+
+def test_console_script_and_help():
+    exe = os.path.join(os.path.dirname(sys.executable), "varoffset")
+    run = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0
+    for option in ("--resolution", "--voxel-size", "--radius-map", "--min-offset", "--max-offset", "--no-medial-axis",
+                   "--medial-threshold", "--medial-min-distance", "--rays", "--target-faces", "--max-error",
+                   "--smooth-iterations", "--inner-offset", "--inner-output", "--scale", "--max-memory-gb",
+                   "--report", "--fields", "--quiet", "paper"):
+        assert option in run.stdout, option

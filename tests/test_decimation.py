@@ -1,0 +1,43 @@
+"""Decimation: face count, error bound, manifoldness, no crossings, thin gaps kept open."""
+
+import numpy as np
+import trimesh
+
+from tests.conftest import pymeshlab_self_intersections
+from varoffset_core.decimation import decimate, laplacian_smooth
+from varoffset_core.mesh_checks import shell_report
+
+
+def test_sphere_reaches_target_within_error():
+    sphere = trimesh.creation.icosphere(5, radius=10.0)
+    v, f, worst = decimate(sphere.vertices, sphere.faces, 2000, 0.05)
+    assert len(f) <= 2000
+    assert worst <= 0.05
+    radial = np.abs(np.linalg.norm(v, axis=1) - 10.0)
+    assert radial.max() < 0.15
+    shells = shell_report(v, f)
+    assert shells.closed and shells.shells == 1 and int(shells.genus[0]) == 0
+    assert pymeshlab_self_intersections(v, f) == 0
+
+
+def test_thin_gap_does_not_close():
+    """Two slabs 0.2 mm apart, joined at one end (a slit): decimation with a 0.05 mm bound keeps them apart."""
+    from skimage.measure import marching_cubes
+
+    h = 0.1
+    x, y, z = np.meshgrid(*[np.arange(-6, 6, h)] * 3, indexing="ij")
+    block = np.maximum(np.maximum(np.abs(x), np.abs(y)), np.abs(z)) - 5
+    slit = np.maximum(np.abs(z) - 0.1, -(x + 2))
+    field = np.maximum(block, -slit)
+    verts, faces, _, _ = marching_cubes(field, 0, spacing=(h, h, h))
+    v, f, _ = decimate(verts, faces.astype(np.int64), 3000, 0.02)
+    assert pymeshlab_self_intersections(v, f) == 0
+    inside_gap = np.array([[6.5, 6.0, 6.0], [8.0, 3.0, 6.0]])
+    tree_mesh = trimesh.Trimesh(v, f, process=False)
+    assert not tree_mesh.contains(inside_gap).any()
+
+
+def test_smoothing_is_bounded():
+    sphere = trimesh.creation.icosphere(3, radius=5.0)
+    moved = laplacian_smooth(sphere.vertices, sphere.faces, 3, 0.02)
+    assert np.linalg.norm(moved - sphere.vertices, axis=1).max() <= 0.02 + 1e-12

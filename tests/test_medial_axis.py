@@ -1,0 +1,65 @@
+"""Laplacian readings on analytic distance fields, ridge detection and stair-connect."""
+
+import numpy as np
+from scipy import ndimage
+
+from varoffset_core.medial_axis import outer_medial_axis, outside_laplacian, ridge_voxels, stair_connect
+
+H = 0.5
+
+
+def _grid(n=41):
+    ax = (np.arange(n) - n // 2) * H
+    return np.meshgrid(ax, ax, ax, indexing="ij")
+
+
+def test_ridge_between_parallel_walls_reads_minus_two():
+    x, _, _ = _grid()
+    d = 5.0 - np.abs(x)
+    lap = outside_laplacian(d, H)
+    assert np.isclose(lap[20, 20, 20], -2.0) and np.isclose(lap[25, 20, 20], 0.0)
+
+
+def test_bisector_of_a_concave_corner_reads_minus_two():
+    x, y, _ = _grid()
+    d = np.minimum(x, y) + 12.0
+    lap = outside_laplacian(d, H)
+    assert np.isclose(lap[25, 25, 20], -2.0) and np.isclose(lap[26, 25, 20], 0.0)
+
+
+def test_bore_reads_only_minus_h_over_radius():
+    x, y, _ = _grid()
+    r = np.hypot(x, y)
+    d = 8.0 - r
+    lap = outside_laplacian(d, H)
+    interior = np.zeros_like(r, bool)
+    interior[1:-1, 1:-1, 1:-1] = True
+    ring = (np.abs(r - 4.0) < 0.3) & interior
+    assert np.allclose(lap[ring], -H / r[ring], atol=0.03)
+    mask = ridge_voxels(lap, -0.5) & (d > 0)
+    assert np.all(r[mask] <= 3 * H)
+
+
+def test_stair_connect_makes_a_diagonal_layer_face_connected():
+    mask = np.zeros((20, 20, 6), bool)
+    for i in range(18):
+        mask[i, i, :] = True
+    assert ndimage.label(mask)[1] == 18
+    stair_connect(mask, np.full(mask.shape, 5.0, np.float32), 1.0)
+    assert ndimage.label(mask)[1] == 1
+
+
+def test_stair_connect_respects_the_clamp_by_cutting_the_step():
+    mask = np.zeros((4, 4, 1), bool)
+    mask[0, 0, 0] = mask[1, 1, 0] = True
+    sdf = np.full(mask.shape, 0.1, np.float32)
+    sdf[1, 1, 0] = 3.0
+    stair_connect(mask, sdf, 2.0)
+    assert mask.sum() == 1 and mask[1, 1, 0]
+
+
+def test_clamp_keeps_the_cut_away_from_the_part():
+    x, y, _ = _grid()
+    d = np.minimum(x, y) + 12.0
+    mask = outer_medial_axis(d.astype(np.float32), H, -0.5, 2.0)
+    assert mask.any() and d[mask].min() >= 2.0 - H
