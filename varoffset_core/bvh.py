@@ -206,10 +206,12 @@ def _closest_points(points, tris, nmin, nmax, left, right, start, count, max_dis
     dist_sq = np.full(n, np.inf)
     face = -np.ones(n, np.int64)
     closest = np.empty((n, 3))
+    features = np.zeros(n, np.int8)
     for q in prange(n):
         px, py, pz = points[q, 0], points[q, 1], points[q, 2]
         best = max_dist_sq
         best_f = -1
+        best_code = 0
         bx, by, bz = px, py, pz
         stack = np.empty(64, np.int64)
         top = 1
@@ -221,11 +223,12 @@ def _closest_points(points, tris, nmin, nmax, left, right, start, count, max_dis
                 continue
             if left[node] < 0:
                 for p in range(start[node], start[node] + count[node]):
-                    cx, cy, cz, _ = closest_point_feature(px, py, pz, tris[p])
+                    cx, cy, cz, code = closest_point_feature(px, py, pz, tris[p])
                     d = (cx - px) ** 2 + (cy - py) ** 2 + (cz - pz) ** 2
                     if d < best:
                         best = d
                         best_f = p
+                        best_code = code
                         bx, by, bz = cx, cy, cz
             else:
                 a = left[node]
@@ -246,13 +249,14 @@ def _closest_points(points, tris, nmin, nmax, left, right, start, count, max_dis
         if best_f >= 0:
             dist_sq[q] = best
             face[q] = best_f
+            features[q] = best_code
             closest[q, 0], closest[q, 1], closest[q, 2] = bx, by, bz
         else:
             closest[q, 0], closest[q, 1], closest[q, 2] = np.nan, np.nan, np.nan
-    return dist_sq, face, closest
+    return dist_sq, face, closest, features
 
 
-def closest_points(bvh: TriangleBVH, points, max_distance: float = np.inf):
+def closest_points(bvh: TriangleBVH, points, max_distance: float = np.inf, return_feature: bool = False):
     """Closest points on the triangles to query points.
 
     Parameters
@@ -268,10 +272,15 @@ def closest_points(bvh: TriangleBVH, points, max_distance: float = np.inf):
     face : (n,) int64
         Index of the closest triangle in the input numbering.
     closest : (n, 3) float64, mm
+    feature : (n,) int8, only with ``return_feature``
+        Where on the triangle the closest point lies (see ``closest_point_feature``), in the
+        corner order of the input triangle.
     """
     points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     limit = float(max_distance) ** 2 if np.isfinite(max_distance) else np.inf
-    d2, f, c = _closest_points(points, bvh.triangles, bvh.node_min, bvh.node_max, bvh.node_left,
-                               bvh.node_right, bvh.node_start, bvh.node_count, limit)
+    d2, f, c, code = _closest_points(points, bvh.triangles, bvh.node_min, bvh.node_max, bvh.node_left,
+                                     bvh.node_right, bvh.node_start, bvh.node_count, limit)
     face = np.where(f >= 0, bvh.order[np.maximum(f, 0)], -1)
+    if return_feature:
+        return np.sqrt(d2), face, c, code
     return np.sqrt(d2), face, c

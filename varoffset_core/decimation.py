@@ -45,8 +45,9 @@ FOLD_COS = -0.5
 MIN_QUALITY = 0.3
 DEGENERATE_QUALITY = 0.02
 SLIVER_QUALITY = 0.1
+OFF_PLANE_FACTOR = 2.0
 QUALITY_PENALTY = 0.1
-MAX_TRIES = 3
+MAX_TRIES = 2
 RETRY_FACTOR = 4.0
 MAX_VALENCE = 256
 LAST_STATS: dict = {}
@@ -262,7 +263,7 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
                 stats[6] += 1
                 return False, worst_quality
             offset = (ox * (x - V[v, 0]) + oy * (y - V[v, 1]) + oz * (z - V[v, 2])) / lo
-            if abs(offset) > max_error:
+            if abs(offset) > OFF_PLANE_FACTOR * max_error:
                 stats[7] += 1
                 return False, worst_quality
             old_quality = _tri_quality(q0x, q0y, q0z, q1x, q1y, q1z, q2x, q2y, q2z, lo)

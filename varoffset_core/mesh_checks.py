@@ -7,7 +7,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from .bvh import build_bvh
+from .bvh import build_bvh, closest_points
+from .mesh_edges import edge_table, pseudonormals
 from .winding_number import build_winding_tree, winding_numbers
 
 
@@ -65,14 +66,12 @@ def shell_report(vertices, faces) -> ShellReport:
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     m = faces.shape[0]
-    directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
-    undirected = np.sort(directed, axis=1)
-    key = undirected[:, 0] * (vertices.shape[0] + 1) + undirected[:, 1]
-    _, edge_id, counts = np.unique(key, return_inverse=True, return_counts=True)
-    forward = np.bincount(edge_id, weights=(directed[:, 0] < directed[:, 1]), minlength=counts.size)
+    edges = edge_table(faces, vertices.shape[0])
+    edge_id = edges.edge_of_corner.ravel()
+    counts = edges.uses
     boundary = int((counts == 1).sum())
     nonmanifold = int((counts > 2).sum())
-    misoriented = int(((counts == 2) & (forward != 1)).sum())
+    misoriented = int(((counts == 2) & (edges.forward_uses != 1)).sum())
     face_of = np.repeat(np.arange(m), 3)
     order = np.argsort(edge_id, kind="stable")
     sorted_edges = edge_id[order]
@@ -263,7 +262,11 @@ def self_intersecting_faces(vertices, faces) -> np.ndarray:
 
 
 def inside_fraction(vertices, faces, points) -> tuple:
-    """Which points lie inside a closed mesh, by winding number.
+    """Which points lie inside a closed mesh.
+
+    On a closed, consistently wound two-manifold the side of the closest
+    feature's pseudonormal decides (exact, and cheap far from the surface); on
+    any other mesh the generalized winding number does (``|w| >= 0.5``).
 
     Parameters
     ----------
@@ -274,10 +277,21 @@ def inside_fraction(vertices, faces, points) -> tuple:
     Returns
     -------
     fraction : float
-        Share of points with winding number >= 0.5.
+        Share of points inside.
     inside : (p,) bool
     """
-    tree = build_winding_tree(np.asarray(vertices, dtype=np.float64)[np.asarray(faces)])
-    w = winding_numbers(tree, points)
-    inside = w >= 0.5
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tri = vertices[faces]
+    if edge_table(faces, len(vertices)).regular.all():
+        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+        pn = pseudonormals(vertices, faces, normals)
+        bvh = build_bvh(tri)
+        _, face, closest, feature = closest_points(bvh, points, return_feature=True)
+        normal, _ = pn.at(faces, face, feature)
+        inside = np.einsum("ij,ij->i", points - closest, normal) < 0
+    else:
+        inside = np.abs(winding_numbers(build_winding_tree(tri), points)) >= 0.5
     return float(inside.mean()) if inside.size else 1.0, inside

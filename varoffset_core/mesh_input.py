@@ -16,6 +16,7 @@ import warnings
 import numpy as np
 
 from .errors import InputError, ParameterError
+from .mesh_edges import edge_table
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".3mf")
 STEP_SUFFIXES = (".step", ".stp")
@@ -87,8 +88,8 @@ class PartMesh:
 
     @property
     def bounds(self) -> np.ndarray:
-        """(2, 3) float64 bounding box, mm."""
-        used = self.vertices[np.unique(self.faces)]
+        """(2, 3) float64 bounding box of the vertices used by faces, mm."""
+        used = self.vertices[used_vertices(self.faces, len(self.vertices))]
         return np.stack([used.min(axis=0), used.max(axis=0)])
 
     def to_trimesh(self):
@@ -228,7 +229,7 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
         raise InputError(f"{name} has no triangles — give a surface mesh")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError(f"{name} has faces that index missing vertices — repair or re-export the mesh")
-    bad = ~np.isfinite(vertices[np.unique(faces)]).all(axis=1)
+    bad = ~np.isfinite(vertices[used_vertices(faces, len(vertices))]).all(axis=1)
     if bad.any():
         raise InputError(f"{name} has {int(bad.sum())} vertices with NaN or infinite coordinates — "
                          "repair or re-export the mesh")
@@ -248,20 +249,28 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     faces, flipped = _orient_bodies(vertices, faces, body_of_face, n_bodies)
     oriented = trimesh.Trimesh(vertices, faces, process=False)
     normals = np.asarray(oriented.face_normals, dtype=np.float64)
-    edges_sorted = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
-    _, counts = np.unique(edges_sorted, axis=0, return_counts=True)
-    boundary = int((counts == 1).sum())
-    bounds = []
-    for b in range(n_bodies):
-        used = vertices[np.unique(faces[body_of_face == b])]
-        bounds.append(np.stack([used.min(axis=0), used.max(axis=0)]))
-    extents = np.ptp(vertices[np.unique(faces)], axis=0)
+    boundary = int((edge_table(faces, len(vertices)).uses == 1).sum())
+    corner_body = np.repeat(body_of_face, 3)
+    corner_xyz = vertices[faces.ravel()]
+    lower = np.full((n_bodies, 3), np.inf)
+    upper = np.full((n_bodies, 3), -np.inf)
+    np.minimum.at(lower, corner_body, corner_xyz)
+    np.maximum.at(upper, corner_body, corner_xyz)
+    bounds = [np.stack([lower[b], upper[b]]) for b in range(n_bodies)]
+    extents = upper.max(axis=0) - lower.min(axis=0)
     warning = unit_warning(extents)
     if warning:
         warnings.warn(f"{name} {warning}", PartScaleWarning, stacklevel=2)
     return PartMesh(vertices=vertices, faces=faces, face_normals=normals, body_of_face=body_of_face,
                     body_bounds=bounds, watertight=bool(oriented.is_watertight), boundary_edges=boundary,
                     units=units, flipped_bodies=flipped, source=source)
+
+
+def used_vertices(faces, n_vertices: int) -> np.ndarray:
+    """(n,) bool: vertices referenced by a face."""
+    used = np.zeros(int(n_vertices), bool)
+    used[np.asarray(faces).ravel()] = True
+    return used
 
 
 def unit_warning(extents) -> str:
@@ -306,10 +315,9 @@ def _orient_bodies(vertices, faces, body_of_face, n_bodies):
     import trimesh
 
     faces = faces.copy()
-    directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
-    _, inverse, counts = np.unique(directed, axis=0, return_inverse=True, return_counts=True)
-    repeated = counts[inverse.ravel()].reshape(-1, 3) > 1
-    inconsistent_bodies = np.unique(body_of_face[repeated.any(axis=1)])
+    edges = edge_table(faces, len(vertices))
+    same_direction = (edges.uses == 2) & (edges.forward_uses != 1)
+    inconsistent_bodies = np.unique(body_of_face[same_direction[edges.edge_of_corner].any(axis=1)])
     for b in inconsistent_bodies:
         sel = np.flatnonzero(body_of_face == b)
         sub = trimesh.Trimesh(vertices, faces[sel], process=False)

@@ -15,7 +15,7 @@ from .inner_offset import inner_offset_surface
 from .isosurface import cut_offset_field, marching_cubes_mesh
 from .medial_axis import outer_medial_axis
 from .memory import check_memory, estimate_run_bytes, peak_memory_mb
-from .mesh_input import PartMesh, load_part_file, prepare_part
+from .mesh_input import PartMesh, load_part_file, prepare_part, used_vertices
 from .offset_field import sphere_union_field
 from .params import MAX_ERROR_VOXELS, OffsetParams
 from .postprocess import postprocess_mesh
@@ -212,7 +212,8 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     post = None
     if params.postprocess:
         report(progress, "postprocess", 0.0)
-        post = postprocess_mesh(vertices, faces, part.vertices[np.unique(part.faces)], body_probes,
+        post = postprocess_mesh(vertices, faces, part.vertices[used_vertices(part.faces, len(part.vertices))],
+                                body_probes,
                                 params.target_faces, max_error, params.smooth_iterations,
                                 require_all_inside=part.watertight, progress=progress)
         vertices, faces = post.vertices, post.faces

@@ -52,6 +52,29 @@ class ThicknessResult(NamedTuple):
     unresolved: int
 
 
+@njit(cache=True, parallel=True)
+def _cone(normals, cos_t, phi, dirs):
+    n, r = cos_t.shape
+    for i in prange(n):
+        ix, iy, iz = -normals[i, 0], -normals[i, 1], -normals[i, 2]
+        if abs(ix) < 0.9:
+            hx, hy, hz = 1.0, 0.0, 0.0
+        else:
+            hx, hy, hz = 0.0, 1.0, 0.0
+        ax, ay, az = iy * hz - iz * hy, iz * hx - ix * hz, ix * hy - iy * hx
+        norm = np.sqrt(ax * ax + ay * ay + az * az)
+        ax, ay, az = ax / norm, ay / norm, az / norm
+        bx, by, bz = iy * az - iz * ay, iz * ax - ix * az, ix * ay - iy * ax
+        for j in range(r):
+            c = cos_t[i, j]
+            sn = np.sqrt(max(0.0, 1.0 - c * c))
+            u = sn * np.cos(phi[i, j])
+            v = sn * np.sin(phi[i, j])
+            dirs[i, j, 0] = c * ix + u * ax + v * bx
+            dirs[i, j, 1] = c * iy + u * ay + v * by
+            dirs[i, j, 2] = c * iz + u * az + v * bz
+
+
 def cone_directions(normals, rays: int, cone_angle_deg: float = 120.0, seed: int = 0):
     """Random unit directions in a cone around the inward normal.
 
@@ -71,22 +94,15 @@ def cone_directions(normals, rays: int, cone_angle_deg: float = 120.0, seed: int
     cos_theta : (N, rays) float32
         Cosine of each direction's angle to the inward normal.
     """
-    normals = np.asarray(normals, dtype=np.float64)
+    normals = np.ascontiguousarray(normals, dtype=np.float64)
     n = normals.shape[0]
     rng = np.random.default_rng(seed)
     cos_min = np.cos(np.radians(0.5 * cone_angle_deg))
     cos_t = rng.uniform(cos_min, 1.0, size=(n, rays))
     phi = rng.uniform(0.0, 2.0 * np.pi, size=(n, rays))
-    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t ** 2))
-    inward = -normals
-    helper = np.where(np.abs(inward[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    t1 = np.cross(inward, helper)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(inward, t1)
-    dirs = (cos_t[:, :, None] * inward[:, None, :]
-            + (sin_t * np.cos(phi))[:, :, None] * t1[:, None, :]
-            + (sin_t * np.sin(phi))[:, :, None] * t2[:, None, :])
-    return dirs.astype(np.float32), cos_t.astype(np.float32)
+    dirs = np.empty((n, rays, 3), np.float32)
+    _cone(normals, cos_t, phi, dirs)
+    return dirs, cos_t.astype(np.float32)
 
 
 def ray_lengths(caster: RayCaster, face_normals, origins, directions, step: float):

@@ -33,6 +33,7 @@ from scipy import ndimage
 from .bvh import closest_point_feature
 from .grid import VoxelGrid
 from .lower_envelope import nearest_seed
+from .mesh_edges import pseudonormals
 from .mesh_input import PartMesh
 from .progress import report
 from .winding_number import build_winding_tree, winding_numbers
@@ -153,65 +154,11 @@ def _band_features(flat, tri_of_band, tris, origin, h, shape):
     return closest, feature
 
 
-def _pseudonormals(part: PartMesh):
-    """Face, edge and vertex pseudonormals, and which edges and vertices are irregular.
-
-    Returns
-    -------
-    edge_normal : (m, 3, 3) float64
-        ``edge_normal[f, e]`` for edge (corner e, corner e+1) of face f.
-    vertex_normal : (n, 3) float64
-    edge_irregular : (m, 3) bool
-        Boundary, non-manifold or inconsistently wound edges.
-    vertex_irregular : (n,) bool
-    """
-    faces = part.faces
-    fn = part.face_normals
-    m = faces.shape[0]
-    directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
-    key_sorted = np.sort(directed, axis=1)
-    _, edge_id, edge_count = np.unique(key_sorted, axis=0, return_inverse=True, return_counts=True)
-    edge_id = edge_id.ravel()
-    forward = (directed[:, 0] < directed[:, 1]).astype(np.int64)
-    forward_count = np.bincount(edge_id, weights=forward, minlength=edge_count.size)
-    regular = (edge_count == 2) & (forward_count == 1)
-    face_of = np.repeat(np.arange(m), 3)
-    summed = np.zeros((edge_count.size, 3))
-    np.add.at(summed, edge_id, fn[face_of])
-    edge_normal = summed[edge_id].reshape(m, 3, 3)
-    edge_irregular = (~regular[edge_id]).reshape(m, 3)
-
-    tri = part.vertices[faces]
-    angles = np.empty((m, 3))
-    for c in range(3):
-        a = tri[:, (c + 1) % 3] - tri[:, c]
-        b = tri[:, (c + 2) % 3] - tri[:, c]
-        cosang = np.einsum("ij,ij->i", a, b) / np.maximum(
-            np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
-        angles[:, c] = np.arccos(np.clip(cosang, -1.0, 1.0))
-    vertex_normal = np.zeros((part.vertices.shape[0], 3))
-    np.add.at(vertex_normal, faces.ravel(), (angles[:, :, None] * fn[:, None, :]).reshape(-1, 3))
-    vertex_irregular = np.zeros(part.vertices.shape[0], bool)
-    vertex_irregular[faces.reshape(-1)[edge_irregular.reshape(-1)]] = True
-    vertex_irregular[np.roll(faces, -1, axis=1).reshape(-1)[edge_irregular.reshape(-1)]] = True
-    return edge_normal, vertex_normal, edge_irregular, vertex_irregular
-
-
 def _band_signs(part, grid, flat, tri_of_band, closest, feature, tree_cache):
     """+1 outside, -1 inside for the band nodes."""
-    edge_normal, vertex_normal, edge_irregular, vertex_irregular = _pseudonormals(part)
-    faces = part.faces
-    normal = part.face_normals[tri_of_band].copy()
-    irregular = np.zeros(flat.size, bool)
-    on_vertex = (feature >= 1) & (feature <= 3)
-    corner = feature[on_vertex].astype(np.int64) - 1
-    vid = faces[tri_of_band[on_vertex], corner]
-    normal[on_vertex] = vertex_normal[vid]
-    irregular[on_vertex] = vertex_irregular[vid]
-    on_edge = feature >= 4
-    local = feature[on_edge].astype(np.int64) - 4
-    normal[on_edge] = edge_normal[tri_of_band[on_edge], local]
-    irregular[on_edge] = edge_irregular[tri_of_band[on_edge], local]
+    pn = pseudonormals(part.vertices, part.faces, part.face_normals)
+    edge_irregular = pn.edge_irregular
+    normal, irregular = pn.at(part.faces, tri_of_band, feature)
 
     positions = grid.node_positions(flat)
     offset = positions - closest
