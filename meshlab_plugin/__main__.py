@@ -1,0 +1,7 @@
+"""``python -m meshlab_plugin``: see ``meshlab_plugin.cli``."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
