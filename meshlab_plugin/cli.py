@@ -121,8 +121,9 @@ def main(argv=None) -> int:
         try:
             ms.load_new_mesh(os.path.abspath(args.input))
         except pymeshlab.PyMeshLabException as exc:
-            raise InputError(f"pymeshlab cannot read {args.input!r} ({str(exc).strip()}) — give a mesh file it "
-                             "reads: STL, PLY, OBJ, OFF, 3MF, ...") from None
+            hint = " (for STEP, use the varoffset command)" if args.input.lower().endswith((".step", ".stp")) else ""
+            raise InputError(f"pymeshlab cannot read {args.input!r} ({' '.join(str(exc).split())}) — give a mesh "
+                             f"file it reads: STL, PLY, OBJ, OFF, 3MF, ...{hint}") from None
         progress = TerminalProgress(sys.stderr) if (sys.stderr.isatty() and not args.quiet) else None
         try:
             run = run_variable_offset(ms, params, progress)

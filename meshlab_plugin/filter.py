@@ -11,13 +11,13 @@ results back into layers:
 ``inner_offset``
     The inner offset surface, when ``inner_offset`` is given.
 ``medial_axis``
-    The cut: the centre of every slit voxel as a point cloud, with the
+    The cut: the centre of every slit voxel as a magenta point cloud, with the
     distance to the part (mm) as per-vertex quality.
 
 On the input layer the wall thickness (mm) becomes the per-vertex quality and
 the vertex colour (red thin, blue thick), so MeshLab shows the thickness map.
-Every result is computed before the set is touched: when anything fails, the
-set is left as it was.
+Every result is computed before the set is touched, and layers added before a
+failure are removed again, so an error leaves the set as it was.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ LAYER_INNER = "inner_offset"
 LAYER_MEDIAL = "medial_axis"
 THICKNESS_ATTRIBUTE = "thickness_mm"
 THICKNESS_COLORMAP = "RGB"
+MEDIAL_COLOR = (1.0, 0.0, 1.0, 1.0)  # magenta: not a colour of the thickness map
 
 
 class VariableOffsetRun(NamedTuple):
@@ -112,17 +113,19 @@ def _input_arrays(ms):
 
 def _compute_layers(vertices, faces, params, progress, source: str) -> _Layers:
     """Run the core and MeshLab's post-processing; return the layers' arrays and the report."""
+    import trimesh
+
     from varoffset_core import compute_offset
+    from varoffset_core.mesh_input import prepare_part
 
     from .postprocess import postprocess_with_meshlab
 
-    result = compute_offset((vertices, faces), dataclasses.replace(params, postprocess=False), progress=progress)
+    part = prepare_part(trimesh.Trimesh(vertices, faces, process=False), scale=params.scale, source=source)
+    result = compute_offset(part, dataclasses.replace(params, postprocess=False), progress=progress)
     report = result.report
-    report["input"]["source"] = source
     offset_vertices, offset_faces = result.mesh.vertices, result.mesh.faces
     if params.postprocess:
         started = time.perf_counter()
-        part = result.part
         post = postprocess_with_meshlab(
             offset_vertices, offset_faces, part.vertices[np.unique(part.faces)], params.target_faces,
             report["output"]["max_error"], params.smooth_iterations, require_all_inside=part.watertight,
@@ -170,7 +173,9 @@ def _add_layers(ms, input_id: int, layers: _Layers) -> VariableOffsetRun:
             inner_id = add(pymeshlab.Mesh(np.asarray(layers.inner[0], np.float64),
                                           np.asarray(layers.inner[1], np.int32)), LAYER_INNER)
         if layers.medial is not None:
-            medial_id = add(pymeshlab.Mesh(layers.medial[0], v_scalar_array=layers.medial[1]), LAYER_MEDIAL)
+            points, distance = layers.medial
+            color = np.tile(np.asarray(MEDIAL_COLOR, np.float64), (len(points), 1))
+            medial_id = add(pymeshlab.Mesh(points, v_scalar_array=distance, v_color_matrix=color), LAYER_MEDIAL)
         ms.set_current_mesh(input_id)
         thickness = np.asarray(layers.thickness, dtype=np.float64)
         finite = thickness[np.isfinite(thickness)]
@@ -218,7 +223,8 @@ def run_variable_offset(ms, params=None, progress=None) -> VariableOffsetRun:
     vertices, faces = _input_arrays(ms)
     _keep_numba_off_pymeshlab_tbb()
     input_id = ms.current_mesh_id()
-    layers = _compute_layers(vertices, faces, params, progress, ms.current_mesh().label())
+    layers = _compute_layers(vertices, faces, params, progress,
+                             f"layer {input_id} ({ms.current_mesh().label()!r})")
     return _add_layers(ms, input_id, layers)
 
 

@@ -206,8 +206,6 @@ def smooth_with_meshlab(vertices, faces, iterations: int, max_displacement: floa
     reverted : int
         Vertices put back where they were.
     """
-    import pymeshlab
-
     original = np.asarray(vertices, dtype=np.float64)
     faces32 = np.asarray(faces, dtype=np.int32)
     smoothed = original.copy()

@@ -293,3 +293,19 @@ def test_cancelling_leaves_the_set_as_it_was(stage, fraction):
     with pytest.raises(_Stop):
         apply_variable_offset(ms, resolution=64, progress=_stop_at(stage, fraction))
     assert _snapshot(ms) == before
+
+
+def test_a_failure_while_adding_layers_removes_the_ones_added(monkeypatch):
+    ms = _part_set("rib_section")
+    before = _snapshot(ms)
+    add_mesh = pymeshlab.MeshSet.add_mesh
+
+    def add_mesh_failing_at_the_medial_axis(self, mesh, mesh_name="", set_as_current=True):
+        if mesh_name == LAYER_MEDIAL:
+            raise MemoryError("no room for the medial_axis layer")
+        return add_mesh(self, mesh, mesh_name, set_as_current)
+
+    monkeypatch.setattr(pymeshlab.MeshSet, "add_mesh", add_mesh_failing_at_the_medial_axis)
+    with pytest.raises(MemoryError, match="medial_axis"):
+        apply_variable_offset(ms, resolution=64, inner_offset=INNER_DEPTH, postprocess=False)
+    assert _snapshot(ms) == before
