@@ -70,14 +70,15 @@ class _Layers(NamedTuple):
     report: dict
 
 
-def _keep_numba_off_pymeshlab_tbb() -> None:
+def keep_numba_off_pymeshlab_tbb() -> None:
     """Make numba prefer OpenMP threads in a process that has loaded pymeshlab.
 
-    pymeshlab ships its own, older TBB (interface 12050); once it is loaded,
-    numba finds that one, warns that it is too old and falls back. Putting TBB
-    last in numba's priority avoids the warning and the fallback. A choice made
-    through NUMBA_THREADING_LAYER or NUMBA_THREADING_LAYER_PRIORITY is kept, and
-    nothing changes once numba's threads are running.
+    pymeshlab ships its own, older TBB (interface 12050); once pymeshlab is
+    imported, numba finds that one, warns that it is too old (a NumbaWarning,
+    an error under ``-W error``) and falls back. Putting TBB last in numba's
+    priority avoids the warning. It must happen before numba first starts its
+    threads, so ``meshlab_plugin`` calls it on import. A choice made through
+    NUMBA_THREADING_LAYER or NUMBA_THREADING_LAYER_PRIORITY is kept.
     """
     import numba
 
@@ -221,7 +222,6 @@ def run_variable_offset(ms, params=None, progress=None) -> VariableOffsetRun:
 
     params = params if params is not None else OffsetParams()
     vertices, faces = _input_arrays(ms)
-    _keep_numba_off_pymeshlab_tbb()
     input_id = ms.current_mesh_id()
     layers = _compute_layers(vertices, faces, params, progress,
                              f"layer {input_id} ({ms.current_mesh().label()!r})")

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import trimesh
 
+from meshlab_plugin import LAYER_INNER, LAYER_MEDIAL, LAYER_OFFSET, apply_variable_offset  # before pymeshlab
+
 pymeshlab = pytest.importorskip("pymeshlab")
 
-from meshlab_plugin import LAYER_INNER, LAYER_MEDIAL, LAYER_OFFSET, apply_variable_offset  # noqa: E402
 from tests.fixtures import rib_section  # noqa: E402
 from varoffset_core import OffsetParams, compute_offset  # noqa: E402
 
