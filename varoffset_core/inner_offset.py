@@ -6,8 +6,9 @@ grid of its own over the part's bounding box, from the exact narrow-band
 distance (the band reaches past the deepest level), so its position is right
 to well below one main voxel. The 0.4 cap keeps the two sides of a thin wall
 apart, by a core of at least 0.2 of the wall; the grid is made fine enough to
-put two nodes across the core of the thinnest walls (5th percentile of the
-thickness), and never coarser than half the main voxel, within a voxel budget.
+put two nodes across the core of the thin walls (the first quartile of the
+thickness), and never coarser than half the main voxel, within a voxel budget
+(with a warning when the budget cannot put even one node across).
 """
 
 from __future__ import annotations
@@ -67,14 +68,16 @@ def inner_offset_surface(part, depth: float, thickness_at, voxel_size: float, ma
     bounds = part.bounds
     extent = bounds[1] - bounds[0]
     h = 0.5 * voxel_size
+    core = np.inf
     if thinnest_wall is not None and thinnest_wall > 0:
         core = max((1.0 - 2.0 * THICKNESS_SHARE) * thinnest_wall, thinnest_wall - 2.0 * depth)
         h = min(h, 0.5 * core)
     budget_h = (float(np.prod(extent + 7 * h)) / max_voxels) ** (1.0 / 3.0)
     if budget_h > h:
-        warnings.warn(f"the inner offset needs voxels of {h:.3g} mm for the thinnest walls but the budget allows "
-                      f"{budget_h:.3g} mm — thin walls may leave gaps in it; lower --inner-offset or raise "
-                      "--max-memory-gb", InnerOffsetResolutionWarning, stacklevel=2)
+        if budget_h > core:
+            warnings.warn(f"the inner offset needs voxels of {h:.3g} mm for the thin walls but the budget allows "
+                          f"{budget_h:.3g} mm — thin walls may leave gaps in it; lower --inner-offset or raise "
+                          "--max-memory-gb", InnerOffsetResolutionWarning, stacklevel=2)
         h = budget_h
     grid = VoxelGrid.around_bounds(bounds, 0.0, voxel_size=h)
     band = depth / h + 2.0

@@ -227,7 +227,7 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     inner_mesh = None
     if params.inner_offset is not None:
         report(progress, "inner_offset", 0.0)
-        thinnest = float(np.percentile(result._thickness, 5)) if result._thickness is not None else None
+        thinnest = float(np.percentile(result._thickness, 25)) if result._thickness is not None else None
         iv, iface, _ = inner_offset_surface(part, params.inner_offset, result.thickness_at, h,
                                             max_voxels=max(INNER_VOXEL_SHARE * grid.num_voxels, INNER_MIN_VOXELS),
                                             target_faces=params.target_faces, max_error=0.5 * max_error,
