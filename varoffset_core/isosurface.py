@@ -48,11 +48,15 @@ class CutField(NamedTuple):
         Voxels set outside by the cut (after the fill-back).
     filled_voxels : int
         Outside voxels not connected to the grid border that were filled back.
+    inside_regions : int
+        6-connected regions of the inside; with no cavities left, marching cubes
+        makes at most this many shells.
     """
 
     field: np.ndarray
     slit: np.ndarray
     filled_voxels: int
+    inside_regions: int
 
 
 def exterior_mask(outside: np.ndarray) -> np.ndarray:

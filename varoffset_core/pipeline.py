@@ -215,7 +215,8 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
         post = postprocess_mesh(vertices, faces, part.vertices[used_vertices(part.faces, len(part.vertices))],
                                 body_probes,
                                 params.target_faces, max_error, params.smooth_iterations,
-                                require_all_inside=part.watertight, progress=progress)
+                                require_all_inside=part.watertight, progress=progress,
+                                single_region=cut.inside_regions == 1)
         vertices, faces = post.vertices, post.faces
     lap("postprocess")
 

@@ -53,7 +53,7 @@ def _probe_points(part_points, body_probe_points):
     return np.concatenate([pts, np.asarray(body_probe_points, dtype=np.float64).reshape(-1, 3)])
 
 
-def drop_severed_shells(vertices, faces, probe_points):
+def drop_severed_shells(vertices, faces, probe_points, single_region: bool = False):
     """Keep the shells that enclose part of the part.
 
     Parameters
@@ -62,6 +62,9 @@ def drop_severed_shells(vertices, faces, probe_points):
     faces : (m, 3) int
     probe_points : (p, 3) float, mm
         Points of the part.
+    single_region : bool
+        The inside of the field the mesh came from is one 6-connected region
+        without cavities, so the mesh is one shell and nothing is checked.
 
     Returns
     -------
@@ -70,6 +73,8 @@ def drop_severed_shells(vertices, faces, probe_points):
     dropped : int
     dropped_volume : float, mm³
     """
+    if single_region:
+        return vertices, faces, 0, 0.0
     shells = shell_report(vertices, faces)
     if shells.shells == 1:
         return vertices, faces, 0, 0.0
@@ -125,7 +130,8 @@ def smooth_without_crossings(vertices, faces, iterations: int, max_displacement:
 
 
 def postprocess_mesh(vertices, faces, part_vertices, body_probe_points, target_faces: int, max_error: float,
-                     smooth_iterations: int, require_all_inside: bool, progress=None) -> PostprocessResult:
+                     smooth_iterations: int, require_all_inside: bool, progress=None,
+                     single_region: bool = False) -> PostprocessResult:
     """Drop severed shells, decimate, smooth and check.
 
     Parameters
@@ -143,6 +149,8 @@ def postprocess_mesh(vertices, faces, part_vertices, body_probe_points, target_f
     require_all_inside : bool
         True for watertight input; else 99% of the part vertices suffice.
     progress : callable, optional
+    single_region : bool
+        See ``drop_severed_shells``.
 
     Returns
     -------
@@ -155,7 +163,7 @@ def postprocess_mesh(vertices, faces, part_vertices, body_probe_points, target_f
     """
     notes = []
     probes = _probe_points(part_vertices, body_probe_points)
-    vertices, faces, dropped, dropped_volume = drop_severed_shells(vertices, faces, probes)
+    vertices, faces, dropped, dropped_volume = drop_severed_shells(vertices, faces, probes, single_region)
     report(progress, "postprocess", 0.15)
     for attempt, bound in enumerate((DECIMATION_SHARE * max_error, 0.5 * DECIMATION_SHARE * max_error)):
         if len(faces) > target_faces:
