@@ -216,7 +216,8 @@ def cut_offset_field(offset: np.ndarray, medial: np.ndarray | None, voxel_size: 
             slit &= ~trapped
         neighbour = ndimage.binary_dilation(slit, ndimage.generate_binary_structure(3, 1)) & ~slit & (field < 0)
         field[neighbour] = np.maximum(field[neighbour], h * SLIT_NEIGHBOUR_VOXELS)
-    return CutField(field, slit, filled)
+    _, regions = ndimage.label(field < 0)
+    return CutField(field, slit, filled, int(regions))
 
 
 def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid):
