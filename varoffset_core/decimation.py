@@ -100,67 +100,83 @@ def _placement(q, va, vb):
     return best_x, best_y, best_z, max(best, 0.0)
 
 
-@njit(cache=True)
-def _heap_push(cost, item, size, c, a, b, va, vb, tries):
-    """Push onto a binary min-heap: ``cost`` (k,) and ``item`` (k, 5) = edge ends, their versions, tries."""
-    if size == cost.shape[0]:
-        grow = cost.shape[0] * 2
-        cost2 = np.empty(grow)
-        item2 = np.empty((grow, 5), np.int64)
-        cost2[:size] = cost[:size]
-        item2[:size] = item[:size]
-        cost, item = cost2, item2
-    i = size
-    cost[i] = c
-    item[i, 0], item[i, 1], item[i, 2], item[i, 3], item[i, 4] = a, b, va, vb, tries
-    while i > 0:
-        parent = (i - 1) // 2
-        if cost[parent] <= cost[i]:
-            break
-        cost[i], cost[parent] = cost[parent], cost[i]
-        for k in range(5):
-            item[i, k], item[parent, k] = item[parent, k], item[i, k]
-        i = parent
-    return cost, item, size + 1
+BUCKETS_PER_OCTAVE = 8
+N_BUCKETS = 1024
+
+
+@njit(cache=True, inline="always")
+def _bucket(c, floor):
+    """Bucket of a cost: 1/8-octave bins of log2(cost), bin 0 for costs at or below ``floor``."""
+    if c <= floor:
+        return 0
+    k = int((np.log2(c) - np.log2(floor)) * BUCKETS_PER_OCTAVE) + 1
+    return min(k, N_BUCKETS - 1)
 
 
 @njit(cache=True)
-def _heap_pop(cost, item, size, out):
-    """Pop the cheapest entry into ``out`` (5,); returns its cost and the new size."""
-    top = cost[0]
-    for k in range(5):
-        out[k] = item[0, k]
-    size -= 1
-    cost[0] = cost[size]
-    for k in range(5):
-        item[0, k] = item[size, k]
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= size:
-            break
-        child = left
-        if left + 1 < size and cost[left + 1] < cost[left]:
-            child = left + 1
-        if cost[i] <= cost[child]:
-            break
-        cost[i], cost[child] = cost[child], cost[i]
-        for k in range(5):
-            item[i, k], item[child, k] = item[child, k], item[i, k]
-        i = child
-    return top, size
+def _queue_push(q, head, nxt, key, tag, free, c, k, t, floor):
+    """Push onto a bucket queue (approximate priority: costs within 1/8 octave are popped last-in first).
+
+    ``q`` holds [entries used, free-list top, lowest non-empty bucket]; entries are linked lists per bucket.
+    """
+    if q[1] >= 0:
+        slot = q[1]
+        q[1] = free[slot]
+    else:
+        slot = q[0]
+        if slot == key.shape[0]:
+            grow = key.shape[0] * 2
+            nxt2 = np.empty(grow, np.int64)
+            key2 = np.empty(grow, np.int64)
+            tag2 = np.empty(grow, np.int64)
+            free2 = np.empty(grow, np.int64)
+            nxt2[:slot] = nxt[:slot]
+            key2[:slot] = key[:slot]
+            tag2[:slot] = tag[:slot]
+            free2[:slot] = free[:slot]
+            nxt, key, tag, free = nxt2, key2, tag2, free2
+        q[0] += 1
+    bucket = _bucket(c, floor)
+    key[slot] = k
+    tag[slot] = t
+    nxt[slot] = head[bucket]
+    head[bucket] = slot
+    if bucket < q[2]:
+        q[2] = bucket
+    q[3] += 1
+    return nxt, key, tag, free
 
 
 @njit(cache=True)
-def _push_edge(Q, W, V, version, max_sq, cost, item, size, u, v):
+def _queue_pop(q, head, nxt, key, tag, free):
+    """Pop from the lowest non-empty bucket; returns (key, tag), or (-1, 0) when empty."""
+    while q[2] < N_BUCKETS and head[q[2]] < 0:
+        q[2] += 1
+    if q[2] >= N_BUCKETS:
+        return -1, 0
+    slot = head[q[2]]
+    head[q[2]] = nxt[slot]
+    free[slot] = q[1]
+    q[1] = slot
+    q[3] -= 1
+    return key[slot], tag[slot]
+
+
+@njit(cache=True, inline="always")
+def _edge_tag(version, lo, hi, tries):
+    return ((version[lo] + version[hi]) << 2) | tries
+
+
+@njit(cache=True)
+def _push_edge(Q, W, V, version, max_sq, q, head, nxt, key, tag, free, floor, u, v):
     """Queue the collapse of edge (u, v) if its quadric error is within the bound."""
     qsum = Q[u] + Q[v]
     x, y, z, e = _placement(qsum, V[u], V[v])
     if e <= max_sq * (W[u] + W[v]):
         lo = min(u, v)
         hi = max(u, v)
-        return _heap_push(cost, item, size, e, lo, hi, version[lo], version[hi], 0)
-    return cost, item, size
+        return _queue_push(q, head, nxt, key, tag, free, e, (lo << 32) | hi, _edge_tag(version, lo, hi, 0), floor)
+    return nxt, key, tag, free
 
 
 @njit(cache=True, inline="always")
@@ -353,10 +369,14 @@ def _decimate(vertices, faces, target, max_error):
     ref_face, tstart, tcount, ref_used = _rebuild_refs(F, face_alive, n, 6 * m)
 
     cap = 2 * m + 16
-    hc = np.empty(cap)
-    hitem = np.empty((cap, 5), np.int64)
-    popped = np.empty(5, np.int64)
-    size = 0
+    q = np.array([0, -1, N_BUCKETS, 0], np.int64)
+    head = -np.ones(N_BUCKETS, np.int64)
+    hnext = np.empty(cap, np.int64)
+    hkey = np.empty(cap, np.int64)
+    htag = np.empty(cap, np.int64)
+    hfree = np.empty(cap, np.int64)
+    total_area = W.sum() / 3.0
+    floor = 1e-12 * max_error * max_error * max(total_area, 1e-300) / max(m, 1)
     qsum = np.empty(10)
     max_sq = max_error * max_error
     for f in range(m):
@@ -364,7 +384,8 @@ def _decimate(vertices, faces, target, max_error):
             a = F[f, c]
             b = F[f, (c + 1) % 3]
             if a < b:
-                hc, hitem, size = _push_edge(Q, W, V, version, max_sq, hc, hitem, size, a, b)
+                hnext, hkey, htag, hfree = _push_edge(Q, W, V, version, max_sq, q, head, hnext, hkey, htag, hfree,
+                                                      floor, a, b)
 
     live = m
     worst = 0.0
@@ -378,14 +399,22 @@ def _decimate(vertices, faces, target, max_error):
     fan_n = np.empty((MAX_VALENCE, 3))
     ring_ids = np.empty(3, np.int64)
     ring_pts = np.empty((3, 3))
-    while live > target and size > 0:
-        cost, size = _heap_pop(hc, hitem, size, popped)
+    while live > target:
+        edge_key, edge_tag = _queue_pop(q, head, hnext, hkey, htag, hfree)
+        if edge_key < 0:
+            break
         stats[0] += 1
-        a = popped[0]
-        b = popped[1]
-        tries = popped[4]
-        if not vertex_alive[a] or not vertex_alive[b] or version[a] != popped[2] or version[b] != popped[3]:
+        a = edge_key >> 32
+        b = edge_key & 0xFFFFFFFF
+        tries = edge_tag & 3
+        if not vertex_alive[a] or not vertex_alive[b] or (edge_tag >> 2) != version[a] + version[b]:
             continue
+        for i in range(10):
+            qsum[i] = Q[a, i] + Q[b, i]
+        x, y, z, e = _placement(qsum, V[a], V[b])
+        if e > max_sq * (W[a] + W[b]):
+            continue
+        cost_now = max(e, 2.0 * floor)
         if tcount[a] + tcount[b] >= MAX_VALENCE:
             continue
         # neighbours of a and b, and the faces on the edge
@@ -445,13 +474,8 @@ def _decimate(vertices, faces, target, max_error):
         if not link_ok or common != 2 or n_a + n_b - 4 < 3:
             stats[2] += 1
             if tries < MAX_TRIES:
-                hc, hitem, size = _heap_push(hc, hitem, size, RETRY_FACTOR * cost + 1e-30, a, b, version[a],
-                                             version[b], tries + 1)
-            continue
-        for i in range(10):
-            qsum[i] = Q[a, i] + Q[b, i]
-        x, y, z, e = _placement(qsum, V[a], V[b])
-        if e > max_sq * (W[a] + W[b]):
+                hnext, hkey, htag, hfree = _queue_push(q, head, hnext, hkey, htag, hfree, RETRY_FACTOR * cost_now,
+                                                       edge_key, _edge_tag(version, a, b, tries + 1), floor)
             continue
         ok = False
         worst_quality = 1.0
@@ -478,14 +502,15 @@ def _decimate(vertices, faces, target, max_error):
         if not ok:
             stats[3] += 1
             if tries < MAX_TRIES:
-                hc, hitem, size = _heap_push(hc, hitem, size, RETRY_FACTOR * cost + 1e-30, a, b, version[a],
-                                             version[b], tries + 1)
+                hnext, hkey, htag, hfree = _queue_push(q, head, hnext, hkey, htag, hfree, RETRY_FACTOR * cost_now,
+                                                       edge_key, _edge_tag(version, a, b, tries + 1), floor)
             continue
         if worst_quality < MIN_QUALITY and tries < MAX_TRIES:
             stats[4] += 1
             penalised = (e + QUALITY_PENALTY * max_sq * (W[a] + W[b])) * (MIN_QUALITY / max(worst_quality, 1e-3))
-            hc, hitem, size = _heap_push(hc, hitem, size, max(penalised, RETRY_FACTOR * cost + 1e-30), a, b,
-                                         version[a], version[b], tries + 1)
+            hnext, hkey, htag, hfree = _queue_push(q, head, hnext, hkey, htag, hfree,
+                                                   max(penalised, RETRY_FACTOR * cost_now), edge_key,
+                                                   _edge_tag(version, a, b, tries + 1), floor)
             continue
         stats[1] += 1
         # collapse b into a
@@ -523,7 +548,8 @@ def _decimate(vertices, faces, target, max_error):
             v = na[s] if s < n_a else nb[s - n_a]
             if v == a or v == b or not vertex_alive[v]:
                 continue
-            hc, hitem, size = _push_edge(Q, W, V, version, max_sq, hc, hitem, size, a, v)
+            hnext, hkey, htag, hfree = _push_edge(Q, W, V, version, max_sq, q, head, hnext, hkey, htag, hfree, floor,
+                                                  a, v)
     # compact
     remap = -np.ones(n, np.int64)
     count = 0
@@ -545,7 +571,7 @@ def _decimate(vertices, faces, target, max_error):
             for c in range(3):
                 out_f[k, c] = remap[F[f, c]]
             k += 1
-    stats[5] = size
+    stats[5] = q[3]
     return out_v, out_f, worst, stats
 
 
