@@ -61,13 +61,10 @@ def _ratio(ours, peer, timeout_s) -> str:
 
 
 def _rows(results: dict):
-    """(part, resolution) in run order."""
-    seen = []
-    for run in results["runs"]:
-        key = (run["part"], run["resolution"])
-        if key not in seen:
-            seen.append(key)
-    return seen
+    """(part, resolution) pairs that have runs, by part (in input order) then resolution."""
+    order = {p["name"]: i for i, p in enumerate(results["parts"])}
+    keys = {(r["part"], r["resolution"]) for r in results["runs"]}
+    return sorted(keys, key=lambda key: (order.get(key[0], len(order)), key[1]))
 
 
 def _table(header, rows) -> list[str]:
@@ -174,7 +171,8 @@ def markdown(results: dict) -> str:
     lines += ["", "**Constant offset at our median radius R**: ours `--radius-map constant:R --no-medial-axis` "
               "(no shape-diameter stage) against MeshLib `offsetMesh` and pymeshlab "
               "`generate_resampled_uniform_mesh` (no decimation; ours decimates to 30k triangles).", ""]
-    header = ["part", "N", "voxel mm", "R mm", "ours", "offsetMesh", "ours/offsetMesh", "pymeshlab",
+    header = ["part", "N", "voxel mm", "R mm", "ours", "of which post-process", "offsetMesh", "ours/offsetMesh",
+              "pymeshlab",
               "ours/pymeshlab", "MiB ours / offsetMesh / pymeshlab", "triangles ours / offsetMesh / pymeshlab"]
     rows = []
     for part, res in _rows(results):
@@ -182,8 +180,9 @@ def markdown(results: dict) -> str:
         mo, pm = runs.get((part, res, "meshlib-offset")), runs.get((part, res, "pymeshlab-uniform"))
         voxel = next((r.get("voxel_size") for r in (mo, pm) if r and r.get("voxel_size")), None)
         offset = next((r.get("offset") for r in (mo, pm) if r and r.get("offset")), None)
+        post = _seconds(ours["stages"].get("postprocess")) if _ok(ours) else ""
         rows.append([part, res, f"{voxel:.3f}" if voxel else "", f"{offset:.2f}" if offset else "", _wall(ours),
-                     _wall(mo), _ratio(ours, mo, timeout_s), _wall(pm), _ratio(ours, pm, timeout_s),
+                     post, _wall(mo), _ratio(ours, mo, timeout_s), _wall(pm), _ratio(ours, pm, timeout_s),
                      " / ".join(_memory(r) or "–" for r in (ours, mo, pm)),
                      " / ".join(_triangles(r) or "–" for r in (ours, mo, pm))])
     lines += _table(header, rows)
@@ -200,18 +199,18 @@ def markdown(results: dict) -> str:
     else:
         lines.append("(no part ran at both 256 and 512)")
 
-    failures = [r for r in results["runs"] if r["status"] not in ("ok", "skipped")]
-    lines += ["", "**Failures** (a tool that fails is not tried on the same part at larger N; \"—\" in the tables):", ""]
-    if failures:
-        for run in failures:
-            lines.append(f"- {TOOL_TITLES[run['tool']]} on {run['part']} at N = {run['resolution']}: {run['status']} "
-                         f"after {run['wall_s']:.0f} s — {run['message']}")
-    else:
-        lines.append("- none")
-    skipped = [r for r in results["runs"] if r["status"] == "skipped" and r["message"] != "not selected"
-               and " at resolution " not in r["message"]]
-    for run in skipped:
-        lines.append(f"- {TOOL_TITLES[run['tool']]} on {run['part']} at N = {run['resolution']} not run: {run['message']}")
+    notes = []
+    for run in results["runs"]:
+        where = f"{TOOL_TITLES[run['tool']]} on {run['part']} at N = {run['resolution']}"
+        if run["status"] not in ("ok", "skipped"):
+            notes.append(f"- {where}: {run['status']} after {run['wall_s']:.0f} s — {run['message']}")
+        elif run["status"] == "skipped" and run["message"] != "not selected" and " at resolution " not in run["message"]:
+            notes.append(f"- {where} not run: {run['message']}")
+        elif run.get("note") and _ok(run):
+            notes.append(f"- {where}: {run['note']}")
+    lines += ["", "**Failures and notes** (a tool that fails is not tried on the same part at larger N: \"—\" in "
+              "the tables):", ""]
+    lines += notes or ["- none"]
     return "\n".join(lines) + "\n"
 
 
@@ -243,31 +242,27 @@ def plot(results: dict, path: pathlib.Path) -> None:
     tool_styles = {"ours": ("-", "o"), "ours-constant": ("-.", "D"), "meshlib-shell": ("--", "s"),
                    "meshlib-offset": ("--", "^"), "pymeshlab-uniform": (":", "v")}
 
-    def lines(ax, tool, value, limit):
+    def lines(ax, tool, value, limit, failures=("timeout", "out of memory", "crash", "error")):
         style, marker = tool_styles[tool]
-        for part in parts:
+        for i, part in enumerate(parts):
             xs, ys, failed = [], [], []
             for res in resolutions:
                 run = runs.get((part, res, tool))
                 if _ok(run):
                     xs.append(res)
                     ys.append(run[value])
-                elif run is not None and run["status"] != "skipped":
-                    failed.append(res)
+                elif run is not None and run["status"] in failures:
+                    failed.append(res * 1.025 ** (i - (len(parts) - 1) / 2))  # spread the parts' crosses
             if xs:
                 ax.plot(xs, ys, style, color=colours[part], marker=marker, ms=5)
             if failed:
-                ax.plot(failed, [limit] * len(failed), "x", color=colours[part], ms=10, mew=2)
+                ax.plot(failed, [limit] * len(failed), "x", color=colours[part], ms=9, mew=2)
 
-    def legends(ax, tools):
+    def legends(ax, tools, loc="lower right"):
         from matplotlib.lines import Line2D
 
-        part_handles = [Line2D([], [], color=colours[p], lw=6) for p in parts]
-        tool_handles = [Line2D([], [], color="k", ls=tool_styles[t][0], marker=tool_styles[t][1]) for t in tools]
-        first = ax.legend(part_handles, parts, fontsize=7, loc="upper left", title="part", title_fontsize=7)
-        ax.add_artist(first)
-        ax.legend(tool_handles, [TOOL_TITLES[t] for t in tools], fontsize=7, loc="lower right", title="tool",
-                  title_fontsize=7)
+        handles = [Line2D([], [], color="k", ls=tool_styles[t][0], marker=tool_styles[t][1]) for t in tools]
+        ax.legend(handles, [TOOL_TITLES[t] for t in tools], fontsize=7, loc=loc, title="tool", title_fontsize=7)
 
     for ax, title in ((axes[0, 0], "Variable offset: wall time"), (axes[0, 1], "Constant offset: wall time")):
         ax.set_title(title)
@@ -303,12 +298,12 @@ def plot(results: dict, path: pathlib.Path) -> None:
     ax.set_xlabel("resolution N")
     ax.set_ylabel("MiB (process and children)")
     ax.axhline(memory_mb, color="grey", lw=0.8, ls=":")
-    ax.text(resolutions[-1] * 1.25, memory_mb * 1.08, f"limit {memory_mb / 1024:g} GiB", fontsize=8, color="grey",
-            ha="right")
+    ax.text(resolutions[-1] * 1.25, memory_mb * 1.08, f"limit {memory_mb / 1024:g} GiB (× = out of memory)",
+            fontsize=8, color="grey", ha="right")
     memory_tools = ("ours", "meshlib-shell", "ours-constant", "meshlib-offset", "pymeshlab-uniform")
     for tool in memory_tools:
-        lines(ax, tool, "peak_rss_mb", memory_mb)
-    legends(ax, memory_tools)
+        lines(ax, tool, "peak_rss_mb", memory_mb, failures=("out of memory",))
+    legends(ax, memory_tools, loc="upper center")
 
     for ax in (axes[0, 0], axes[0, 1], axes[1, 1]):
         ax.set_xscale("log", base=2)
@@ -318,7 +313,11 @@ def plot(results: dict, path: pathlib.Path) -> None:
         ax.grid(True, which="both", alpha=0.3)
     machine = meta["machine"]
     fig.suptitle(f"varoffset benchmark, {meta['date'][:10]}, {machine['cpu']}, {machine['cores']} cores, "
-                 f"{machine['memory_gib']} GiB (colour: part; line and marker: tool; ×: failed run at the limit)", fontsize=11)
-    fig.tight_layout()
+                 f"{machine['memory_gib']} GiB (line and marker: tool; ×: failed run, drawn at the limit)", fontsize=11)
+    from matplotlib.patches import Patch
+
+    fig.legend([Patch(color=colours[p]) for p in parts], parts, loc="upper center", ncol=len(parts), fontsize=9,
+               bbox_to_anchor=(0.5, 0.965), frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.945))
     fig.savefig(path, dpi=110)
     plt.close(fig)

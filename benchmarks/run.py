@@ -111,16 +111,17 @@ def core_info(varoffset_command) -> dict:
 class Benchmark:
     """Runs the matrix of parts × resolutions × tools and collects one record per run."""
 
-    def __init__(self, args, varoffset_command, workdir: pathlib.Path):
+    def __init__(self, args, varoffset_command, workdir: pathlib.Path, started: float):
         self.args = args
         self.varoffset = list(varoffset_command)
         self.workdir = workdir
         self.records: list[dict] = []
         self.failed: dict[tuple[str, str], str] = {}
-        self.started = time.perf_counter()
+        self.started = started
         self.voxel_sizes: dict[tuple[str, int], float] = {}
         self.median_radius: dict[tuple[str, int], float] = {}
         self.load_before = 0.0
+        self.radii_resolution: dict[str, int] = {}
 
     # -- running -----------------------------------------------------------------------------------
     def limited(self, command, cwd):
@@ -134,7 +135,7 @@ class Benchmark:
             return "not selected"
         if (tool, part.name) in self.failed:
             return self.failed[(tool, part.name)]
-        if time.perf_counter() - self.started > self.args.budget_min * 60:
+        if time.perf_counter() - self.started > self.args.budget_min * 60 - self.args.timeout:
             return f"benchmark time budget ({self.args.budget_min:g} min) used up"
         return ""
 
@@ -218,7 +219,10 @@ class Benchmark:
         voxel_size, note = self.voxel_size_for(part, resolution)
         radius = self.median_radius_for(part, resolution)
         if voxel_size is None or radius is None:
-            why = note or "our run failed, so the median radius is unknown"
+            if ours["status"] == SKIPPED:
+                why = ours["message"]
+            else:
+                why = note or "our run failed, so the median radius is unknown"
             for tool in (OURS_CONSTANT, MESHLIB_OFFSET, PYMESHLAB_UNIFORM, MESHLIB_SHELL):
                 self.record(tool, part, resolution, skipped=why)
             return
@@ -234,19 +238,33 @@ class Benchmark:
         if skip:
             self.record(MESHLIB_SHELL, part, resolution, skipped=skip)
             return
-        fields = case_dir / "fields.npz"
-        command = self.varoffset + [str(part.path), "-o", str(case_dir / "radii.stl"), "--voxel-size",
-                                    repr(voxel_size), "--no-medial-axis", "--no-postprocess", "--fields",
-                                    str(fields), "--quiet"]
-        radii_run = self.limited(command, case_dir)
-        if radii_run.status != measure.OK:
-            self.record(MESHLIB_SHELL, part, resolution,
-                        skipped=f"no radii: our --fields run ended in {radii_run.status} ({radii_run.message})")
+        fields = self.workdir / "radii" / f"{part.name}.npz"
+        ours = next((r for r in reversed(self.records) if r["part"] == part.name and r["tool"] == OURS
+                     and r["resolution"] == resolution), None)
+        radii_note = ""
+        if ours is not None and ours["status"] == measure.OK:
+            fresh = case_dir / "fields.npz"
+            command = self.varoffset + [str(part.path), "-o", str(case_dir / "radii.stl"), "--voxel-size",
+                                        repr(voxel_size), "--no-medial-axis", "--no-postprocess", "--fields",
+                                        str(fresh), "--quiet"]
+            radii_run = self.limited(command, case_dir)
+            if radii_run.status == measure.OK:
+                fields.parent.mkdir(exist_ok=True)
+                shutil.move(fresh, fields)
+                self.radii_resolution[part.name] = resolution
+            else:
+                radii_note = f"our --fields run ended in {radii_run.status}"
+        else:
+            radii_note = "our run failed at this resolution"
+        if part.name not in self.radii_resolution:
+            self.record(MESHLIB_SHELL, part, resolution, skipped=f"no radii: {radii_note}")
             return
         entry = self.run_peer(MESHLIB_SHELL, part, resolution, case_dir, voxel_size, fields=fields)
-        entry["radii_run_s"] = round(radii_run.wall_s, 3)
-        if note:
-            entry["note"] = note
+        entry["radii_resolution"] = self.radii_resolution[part.name]
+        notes = [n for n in (note, radii_note and f"{radii_note}, so radii from N = "
+                                                  f"{self.radii_resolution[part.name]}") if n]
+        if notes:
+            entry["note"] = "; ".join(notes)
 
     def warm_up(self, part) -> dict:
         """One untimed run, so that numba's compiled kernels are cached before any timed run."""
@@ -287,7 +305,8 @@ def parse_args(argv=None):
     parser.add_argument("--timeout", type=float, default=120.0, help="seconds per run (default %(default)s)")
     parser.add_argument("--memory-gb", type=float, default=8.0, help="GiB per run (default %(default)s)")
     parser.add_argument("--budget-min", type=float, default=30.0,
-                        help="start no run after this many minutes (default %(default)s)")
+                        help="minutes for the whole benchmark: no run starts that could end later "
+                             "(default %(default)s)")
     parser.add_argument("--meshes", type=pathlib.Path, default=inputs.SHARED_MESHES,
                         help="folder of the shared real meshes (default %(default)s)")
     parser.add_argument("--varoffset", nargs="+", metavar="CMD",
@@ -326,28 +345,33 @@ def main(argv=None) -> int:
     begun = time.perf_counter()
     try:
         parts = prepare_parts(args.parts, workdir, args.meshes)
-        bench = Benchmark(args, varoffset_command, workdir)
+        bench = Benchmark(args, varoffset_command, workdir, started=begun)
         meta = {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
                 "machine": machine_info(), "versions": package_versions(), "core": core_info(varoffset_command),
                 "limits": {"timeout_s": args.timeout, "memory_gib": args.memory_gb},
                 "command": " ".join(["python", "benchmarks/run.py"] + (argv if argv is not None else sys.argv[1:])),
                 "resolutions": args.resolutions, "load_average_start": [round(x, 2) for x in os.getloadavg()]}
         meta["warm_up"] = bench.warm_up(parts[0] if parts[0].path else prepare_parts(["u_shape"], workdir, args.meshes)[0])
-        bench.started = time.perf_counter()
         for part in parts:
             if part.path is None:
                 print(f"{part.name}: missing ({part.missing})", flush=True)
-                continue
-            for resolution in args.resolutions:
-                bench.run_case(part, resolution)
-        meta["runtime_s"] = round(time.perf_counter() - begun, 1)
-        meta["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
+        # resolution by resolution, so that a time budget running out cuts the largest grids first
         results = {"meta": meta,
                    "parts": [{"name": p.name, "label": p.label, "path": str(p.path) if p.path else None,
                               "triangles": p.triangles, "watertight": p.watertight, "missing": p.missing}
                              for p in parts],
                    "runs": bench.records}
+        args.out.mkdir(parents=True, exist_ok=True)
+        partial = args.out / "benchmark.partial.json"
+        for resolution in args.resolutions:
+            for part in parts:
+                if part.path is not None:
+                    bench.run_case(part, resolution)
+                    partial.write_text(json.dumps(results, indent=1))  # what ran so far, if the run is cut
+        meta["runtime_s"] = round(time.perf_counter() - begun, 1)
+        meta["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
         write_outputs(results, args)
+        partial.unlink(missing_ok=True)
         print(f"benchmark finished in {meta['runtime_s'] / 60:.1f} min")
     finally:
         if args.keep_work:
