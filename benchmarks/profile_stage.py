@@ -22,6 +22,7 @@ import argparse
 import pathlib
 import sys
 import time
+import warnings
 
 STAGES = ("input", "signed_distance", "medial_axis", "shape_diameter", "offset_field", "isosurface", "postprocess",
           "inner_offset")
@@ -94,7 +95,9 @@ def main(argv=None) -> int:
     params = params_from_args(options.parse_args(["--resolution", str(args.resolution), *extra]))
     if not args.no_warm_up:
         start = time.perf_counter()
-        compute_offset(args.input, params_from_args(options.parse_args(["--resolution", "32", *extra])))
+        with warnings.catch_warnings():  # the coarse grid may warn where the real one does not
+            warnings.simplefilter("ignore")
+            compute_offset(args.input, params_from_args(options.parse_args(["--resolution", "32", *extra])))
         print(f"warm-up: {time.perf_counter() - start:.1f} s", file=sys.stderr)
 
     gate = StageGate(lambda: Profiler(interval=args.interval), args.stage or "input")
