@@ -199,17 +199,21 @@ def markdown(results: dict) -> str:
     else:
         lines.append("(no part ran at both 256 and 512)")
 
-    notes = []
+    notes, budget_cut = [], {}
     for run in results["runs"]:
         where = f"{TOOL_TITLES[run['tool']]} on {run['part']} at N = {run['resolution']}"
         if run["status"] not in ("ok", "skipped"):
             notes.append(f"- {where}: {run['status']} after {run['wall_s']:.0f} s — {run['message']}")
+        elif run["status"] == "skipped" and run["message"].startswith("benchmark time budget"):
+            budget_cut.setdefault(run["message"], []).append(f"{TOOL_TITLES[run['tool']]} on {run['part']} at "
+                                                             f"N = {run['resolution']}")
         elif run["status"] == "skipped" and run["message"] != "not selected" and " at resolution " not in run["message"]:
             notes.append(f"- {where} not run: {run['message']}")
         elif run.get("note") and _ok(run):
             notes.append(f"- {where}: {run['note']}")
     lines += ["", "**Failures and notes** (a tool that fails is not tried on the same part at larger N: \"—\" in "
               "the tables):", ""]
+    notes += [f"- not run, {why}: " + "; ".join(cut) for why, cut in budget_cut.items()]
     lines += notes or ["- none"]
     return "\n".join(lines) + "\n"
 

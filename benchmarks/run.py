@@ -209,25 +209,42 @@ class Benchmark:
             return None
         return known[min(known, key=lambda r: abs(r - resolution))]
 
-    def run_case(self, part, resolution: int) -> None:
+    def case_settings(self, part, resolution: int):
+        """Voxel size (mm), median radius (mm), a note, and why not ('' to go on) for the runs at our voxel size."""
+        voxel_size, note = self.voxel_size_for(part, resolution)
+        radius = self.median_radius_for(part, resolution)
+        if voxel_size is not None and radius is not None:
+            return voxel_size, radius, note, ""
+        ours = next(r for r in reversed(self.records) if r["part"] == part.name and r["tool"] == OURS
+                    and r["resolution"] == resolution)
+        if ours["status"] == SKIPPED:
+            return None, None, "", ours["message"]
+        return None, None, "", note or "our run failed, so the median radius is unknown"
+
+    def run_ours_case(self, part, resolution: int) -> None:
+        """Our variable offset, then our constant mode at its voxel size and median radius."""
         case_dir = self.workdir / part.name / str(resolution)
         case_dir.mkdir(parents=True, exist_ok=True)
         ours = self.run_ours(OURS, part, resolution, case_dir, ["--resolution", str(resolution)])
         if ours["status"] == measure.OK:
             self.voxel_sizes[(part.name, resolution)] = ours["voxel_size"]
             self.median_radius[(part.name, resolution)] = ours["radius"]["median"]
-        voxel_size, note = self.voxel_size_for(part, resolution)
-        radius = self.median_radius_for(part, resolution)
-        if voxel_size is None or radius is None:
-            if ours["status"] == SKIPPED:
-                why = ours["message"]
-            else:
-                why = note or "our run failed, so the median radius is unknown"
-            for tool in (OURS_CONSTANT, MESHLIB_OFFSET, PYMESHLAB_UNIFORM, MESHLIB_SHELL):
-                self.record(tool, part, resolution, skipped=why)
+        voxel_size, radius, _, why = self.case_settings(part, resolution)
+        if why:
+            self.record(OURS_CONSTANT, part, resolution, skipped=why)
             return
         constant = ["--voxel-size", repr(voxel_size), "--radius-map", f"constant:{radius:g}", "--no-medial-axis"]
         self.run_ours(OURS_CONSTANT, part, resolution, case_dir, constant)
+
+    def run_peers_case(self, part, resolution: int) -> None:
+        """The peers at our voxel size: constant offsets at our median radius, meshShell with our radii."""
+        case_dir = self.workdir / part.name / str(resolution)
+        case_dir.mkdir(parents=True, exist_ok=True)
+        voxel_size, radius, note, why = self.case_settings(part, resolution)
+        if why:
+            for tool in (MESHLIB_OFFSET, PYMESHLAB_UNIFORM, MESHLIB_SHELL):
+                self.record(tool, part, resolution, skipped=why)
+            return
         for tool in (MESHLIB_OFFSET, PYMESHLAB_UNIFORM):
             self.run_peer(tool, part, resolution, case_dir, voxel_size, offset=radius)
         self.run_meshlib_shell(part, resolution, case_dir, voxel_size, note)
@@ -363,10 +380,13 @@ def main(argv=None) -> int:
                    "runs": bench.records}
         args.out.mkdir(parents=True, exist_ok=True)
         partial = args.out / "benchmark.partial.json"
+        # resolution by resolution, ours before the peers, so that a time budget running out cuts the
+        # peers at the largest grid first
+        present = [part for part in parts if part.path is not None]
         for resolution in args.resolutions:
-            for part in parts:
-                if part.path is not None:
-                    bench.run_case(part, resolution)
+            for step in (bench.run_ours_case, bench.run_peers_case):
+                for part in present:
+                    step(part, resolution)
                     partial.write_text(json.dumps(results, indent=1))  # what ran so far, if the run is cut
         meta["runtime_s"] = round(time.perf_counter() - begun, 1)
         meta["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
