@@ -295,7 +295,7 @@ def plot(results: dict, path: pathlib.Path) -> None:
         ax.invert_yaxis()
         ax.set_title(f"Our stages at N = {stage_res} (variable offset)")
         ax.set_xlabel("s")
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=4, frameon=False)
 
     ax = axes[1, 1]
     ax.set_title("Peak resident memory")
