@@ -59,6 +59,47 @@ class CutField(NamedTuple):
     inside_regions: int
 
 
+@njit(cache=True)
+def _flood(mask, seeds_on_border, start):
+    """6-connected flood fill of ``mask`` from the border (or from flat index ``start``); returns the reached set."""
+    nx, ny, nz = mask.shape
+    flat = mask.ravel()
+    reached = np.zeros(flat.size, np.bool_)
+    queue = np.empty(flat.size, np.int64)
+    tail = 0
+    if seeds_on_border:
+        for i in range(nx):
+            for j in range(ny):
+                for k in range(nz):
+                    if i == 0 or j == 0 or k == 0 or i == nx - 1 or j == ny - 1 or k == nz - 1:
+                        f = (i * ny + j) * nz + k
+                        if flat[f] and not reached[f]:
+                            reached[f] = True
+                            queue[tail] = f
+                            tail += 1
+    elif start >= 0 and flat[start]:
+        reached[start] = True
+        queue[0] = start
+        tail = 1
+    head = 0
+    sx = ny * nz
+    while head < tail:
+        f = queue[head]
+        head += 1
+        i = f // sx
+        j = (f // nz) % ny
+        k = f % nz
+        for step, ok in ((-sx, i > 0), (sx, i < nx - 1), (-nz, j > 0), (nz, j < ny - 1), (-1, k > 0),
+                         (1, k < nz - 1)):
+            if ok:
+                g = f + step
+                if flat[g] and not reached[g]:
+                    reached[g] = True
+                    queue[tail] = g
+                    tail += 1
+    return reached.reshape(mask.shape), tail
+
+
 def exterior_mask(outside: np.ndarray) -> np.ndarray:
     """Outside nodes 6-connected to the grid border.
 
@@ -70,13 +111,33 @@ def exterior_mask(outside: np.ndarray) -> np.ndarray:
     -------
     (nx, ny, nz) bool
     """
-    labels, _ = ndimage.label(outside)
-    border = np.concatenate([labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(), labels[:, -1].ravel(),
-                             labels[:, :, 0].ravel(), labels[:, :, -1].ravel()])
-    keep = np.zeros(labels.max() + 1, bool)
-    keep[np.unique(border)] = True
-    keep[0] = False
-    return keep[labels]
+    return _flood(np.ascontiguousarray(outside), True, -1)[0]
+
+
+def count_regions(mask: np.ndarray) -> int:
+    """Number of 6-connected regions of ``mask`` (fast when there is just one)."""
+    flat = np.flatnonzero(mask.ravel()[:])
+    if flat.size == 0:
+        return 0
+    reached, count = _flood(np.ascontiguousarray(mask), False, int(flat[0]))
+    if count == flat.size:
+        return 1
+    return int(ndimage.label(mask)[1])
+
+
+@njit(cache=True)
+def _raise_slit_neighbours(field, slit, floor):
+    nx, ny, nz = field.shape
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                if not slit[i, j, k]:
+                    continue
+                for di, dj, dk in ((-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1)):
+                    a, b, c = i + di, j + dj, k + dk
+                    if 0 <= a < nx and 0 <= b < ny and 0 <= c < nz and not slit[a, b, c] and field[a, b, c] < 0:
+                        if field[a, b, c] < floor:
+                            field[a, b, c] = floor
 
 
 _CORNERS = np.array([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], dtype=np.int64)
@@ -85,7 +146,7 @@ _FACES = np.array([[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2
 
 
 @njit(cache=True)
-def _well_compose(field, slit, offset, sdf, min_fill, slit_value, allowed, slit_steps, max_passes):
+def _well_compose(field, slit, offset, sdf, min_fill, slit_value, original, slit_steps, max_passes):
     nx, ny, nz = field.shape
     seen = np.zeros(field.shape, np.int32)
     cube_in = np.empty(8, np.bool_)
@@ -151,8 +212,13 @@ def _well_compose(field, slit, offset, sdf, min_fill, slit_value, allowed, slit_
                 if not critical:
                     continue
                 g = grow
-                if (sdf[ci[g], cj[g], ck[g]] >= min_fill and offset[ci[g], cj[g], ck[g]] < slit_value
-                        and allowed[ci[g], cj[g], ck[g]]):
+                gi, gj, gk = ci[g], cj[g], ck[g]
+                near_cut = original[gi, gj, gk]
+                for di, dj, dk in ((-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1)):
+                    a2, b2, c2 = gi + di, gj + dj, gk + dk
+                    if 0 <= a2 < nx and 0 <= b2 < ny and 0 <= c2 < nz and original[a2, b2, c2]:
+                        near_cut = True
+                if sdf[gi, gj, gk] >= min_fill and offset[gi, gj, gk] < slit_value and near_cut:
                     field[ci[g], cj[g], ck[g]] = slit_value
                     slit[ci[g], cj[g], ck[g]] = True
                 else:
@@ -205,19 +271,16 @@ def cut_offset_field(offset: np.ndarray, medial: np.ndarray | None, voxel_size: 
         field[trapped] = np.minimum(np.asarray(offset, dtype=np.float32)[trapped], -h * 0.5)
         slit &= exterior
     if slit.any():
-        allowed = ndimage.binary_dilation(slit, ndimage.generate_binary_structure(3, 1))
         _well_compose(field, slit, np.asarray(offset, dtype=np.float32), np.asarray(part_sdf, dtype=np.float32),
-                      np.float32(min_fill), h * np.float32(SLIT_VALUE_VOXELS), allowed, bool(slit_steps), 16)
+                      np.float32(min_fill), h * np.float32(SLIT_VALUE_VOXELS), slit.copy(), bool(slit_steps), 16)
         outside = field > 0
         trapped = outside & ~exterior_mask(outside)
         if trapped.any():
             filled += int(trapped.sum())
             field[trapped] = np.minimum(np.asarray(offset, dtype=np.float32)[trapped], -h * 0.5)
             slit &= ~trapped
-        neighbour = ndimage.binary_dilation(slit, ndimage.generate_binary_structure(3, 1)) & ~slit & (field < 0)
-        field[neighbour] = np.maximum(field[neighbour], h * SLIT_NEIGHBOUR_VOXELS)
-    _, regions = ndimage.label(field < 0)
-    return CutField(field, slit, filled, int(regions))
+        _raise_slit_neighbours(field, slit, h * np.float32(SLIT_NEIGHBOUR_VOXELS))
+    return CutField(field, slit, filled, count_regions(field < 0))
 
 
 def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid):
