@@ -35,6 +35,9 @@ error below a quarter voxel they never fold through each other.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+import os
+
 import numpy as np
 from numba import njit
 
@@ -50,6 +53,7 @@ QUALITY_PENALTY = 0.1
 MAX_TRIES = 2
 RETRY_FACTOR = 4.0
 MAX_VALENCE = 256
+SPLIT_FACES = 200_000
 LAST_STATS: dict = {}
 
 
@@ -341,15 +345,13 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
     return True, worst_quality
 
 
-@njit(cache=True)
-def _decimate(vertices, faces, target, max_error):
-    n = vertices.shape[0]
-    m = faces.shape[0]
-    V = vertices.copy()
-    F = faces.copy()
+@njit(cache=True, nogil=True)
+def vertex_quadrics(V, F):
+    """Area-weighted plane quadrics summed at each vertex: Q (n, 10) and the area sums W (n,)."""
+    n = V.shape[0]
     Q = np.zeros((n, 10))
     W = np.zeros(n)
-    for f in range(m):
+    for f in range(F.shape[0]):
         nx, ny, nz = _face_normal(V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
         length = np.sqrt(nx * nx + ny * ny + nz * nz)
         if length == 0.0:
@@ -363,6 +365,20 @@ def _decimate(vertices, faces, target, max_error):
             for i in range(10):
                 Q[v, i] += area * k[i]
             W[v] += area
+    return Q, W
+
+
+@njit(cache=True, nogil=True)
+def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
+    n = vertices.shape[0]
+    m = faces.shape[0]
+    V = vertices.copy()
+    F = faces.copy()
+    if Q_given.shape[0] == n:
+        Q = Q_given.copy()
+        W = W_given.copy()
+    else:
+        Q, W = vertex_quadrics(V, F)
     face_alive = np.ones(m, np.bool_)
     vertex_alive = np.ones(n, np.bool_)
     version = np.zeros(n, np.int64)
@@ -383,7 +399,7 @@ def _decimate(vertices, faces, target, max_error):
         for c in range(3):
             a = F[f, c]
             b = F[f, (c + 1) % 3]
-            if a < b:
+            if a < b and not locked[a] and not locked[b]:
                 hnext, hkey, htag, hfree = _push_edge(Q, W, V, version, max_sq, q, head, hnext, hkey, htag, hfree,
                                                       floor, a, b)
 
@@ -546,7 +562,7 @@ def _decimate(vertices, faces, target, max_error):
             worst = err
         for s in range(n_a + n_b):
             v = na[s] if s < n_a else nb[s - n_a]
-            if v == a or v == b or not vertex_alive[v]:
+            if v == a or v == b or not vertex_alive[v] or locked[v]:
                 continue
             hnext, hkey, htag, hfree = _push_edge(Q, W, V, version, max_sq, q, head, hnext, hkey, htag, hfree, floor,
                                                   a, v)
@@ -572,7 +588,13 @@ def _decimate(vertices, faces, target, max_error):
                 out_f[k, c] = remap[F[f, c]]
             k += 1
     stats[5] = q[3]
-    return out_v, out_f, worst, stats
+    out_q = np.empty((count, 10))
+    out_w = np.empty(count)
+    for v in range(n):
+        if remap[v] >= 0:
+            out_q[remap[v]] = Q[v]
+            out_w[remap[v]] = W[v]
+    return out_v, out_f, worst, stats, remap, out_q, out_w
 
 
 def decimate(vertices, faces, target_faces: int, max_error: float):
@@ -603,12 +625,83 @@ def decimate(vertices, faces, target_faces: int, max_error: float):
     >>> len(f) <= 500 and err <= 0.05
     True
     """
-    v, f, worst, stats = _decimate(np.ascontiguousarray(vertices, dtype=np.float64),
-                                   np.ascontiguousarray(faces, dtype=np.int64), int(target_faces), float(max_error))
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    if len(faces) >= SPLIT_FACES and len(faces) > 4 * target_faces and (os.cpu_count() or 1) > 1:
+        v, f, worst, stats = _decimate_in_halves(vertices, faces, int(target_faces), float(max_error))
+    else:
+        none = np.zeros(len(vertices), np.bool_)
+        v, f, worst, stats, _, _, _ = _decimate(vertices, faces, int(target_faces), float(max_error), none,
+                                                np.empty((0, 10)), np.empty(0))
+    LAST_STATS.clear()
     LAST_STATS.update(dict(zip(("pops", "collapses", "link_refusals", "shape_refusals", "quality_postponed",
                                 "queue_left", "degenerate", "off_plane", "flipped", "crossing"),
                                (int(x) for x in stats))))
     return v, f, float(worst)
+
+
+def _decimate_in_halves(vertices, faces, target, max_error):
+    """Decimate the two halves (split across the longest axis) on two threads, then the whole.
+
+    Faces crossing the split stay as they are in the first phase, and their
+    vertices are locked there; each half gets its share of the target. The
+    second phase runs on the joined mesh, with every vertex's quadric carried
+    over (or, for the locked ones, taken whole from the input), so the error
+    bound still refers to the marching cubes surface.
+    """
+    axis = int(np.argmax(np.ptp(vertices, axis=0)))
+    split = float(np.median(vertices[:, axis]))
+    side = vertices[:, axis] >= split
+    face_side = side[faces]
+    left = ~face_side.any(axis=1)
+    right = face_side.all(axis=1)
+    seam = ~(left | right)
+    locked = np.zeros(len(vertices), np.bool_)
+    locked[faces[seam].ravel()] = True
+    q_full, w_full = vertex_quadrics(vertices, faces)
+    halves = []
+    for sel in (left, right):
+        used, local = np.unique(faces[sel], return_inverse=True)
+        halves.append((used, local.reshape(-1, 3)))
+    share = target * 0.5 * (1.0 - seam.mean())
+
+    def run(half):
+        used, local = half
+        return _decimate(vertices[used], local, max(int(share), 1), max_error, locked[used],
+                         q_full[used], w_full[used])
+
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(run, halves))
+    parts_v, parts_q, parts_w, parts_f = [], [], [], []
+    merged_of = -np.ones(len(vertices), np.int64)
+    offset = 0
+    for (used, _), (v, f, _, _, remap, q, w) in zip(halves, results):
+        kept_local = np.flatnonzero(remap >= 0)
+        keep = ~locked[used[kept_local]]
+        new_index = -np.ones(len(v), np.int64)
+        new_index[remap[kept_local[keep]]] = offset + np.arange(keep.sum())
+        offset += int(keep.sum())
+        parts_v.append(v[remap[kept_local[keep]]])
+        parts_q.append(q[remap[kept_local[keep]]])
+        parts_w.append(w[remap[kept_local[keep]]])
+        locked_out = remap[kept_local[~keep]]
+        locked_global = used[kept_local[~keep]]
+        parts_f.append((f, new_index, locked_out, locked_global))
+    seam_vertices = np.flatnonzero(locked)
+    merged_of[seam_vertices] = offset + np.arange(seam_vertices.size)
+    merged_v = np.concatenate(parts_v + [vertices[seam_vertices]])
+    merged_q = np.concatenate(parts_q + [q_full[seam_vertices]])
+    merged_w = np.concatenate(parts_w + [w_full[seam_vertices]])
+    merged_f = [merged_of[faces[seam]]]
+    for f, new_index, locked_out, locked_global in parts_f:
+        new_index[locked_out] = merged_of[locked_global]
+        merged_f.append(new_index[f])
+    merged_f = np.concatenate(merged_f)
+    none = np.zeros(len(merged_v), np.bool_)
+    v, f, worst, stats, _, _, _ = _decimate(merged_v, merged_f, target, max_error, none, merged_q, merged_w)
+    worst = max([worst] + [r[2] for r in results])
+    stats = stats + results[0][3] + results[1][3]
+    return v, f, worst, stats
 
 
 @njit(cache=True)
