@@ -172,6 +172,38 @@ def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, 
     return out_values.transpose(inverse), out_labels.transpose(inverse)
 
 
+@njit(cache=True, parallel=True)
+def _seed_arrays(labels, values):
+    for f in prange(labels.shape[0]):
+        values[f] = 0.0 if labels[f] >= 0 else np.inf
+
+
+def nearest_seed_label(seed_labels: np.ndarray) -> np.ndarray:
+    """The label of the nearest seed (Euclidean, voxel metric) for every node.
+
+    Parameters
+    ----------
+    seed_labels : (nx, ny, nz) int32
+        A label at the seeds, -1 elsewhere; at least one seed.
+
+    Returns
+    -------
+    (nx, ny, nz) int32
+
+    Examples
+    --------
+    >>> s = np.full((3, 1, 1), -1, np.int32); s[0] = 7
+    >>> nearest_seed_label(s).ravel()
+    array([7, 7, 7], dtype=int32)
+    """
+    labels = np.array(seed_labels, dtype=np.int32, copy=True)
+    values = np.empty(labels.shape, np.float32)
+    _seed_arrays(labels.ravel(), values.ravel())
+    for axis in (2, 1, 0):
+        transform_axis(values, labels, axis)
+    return labels
+
+
 def nearest_seed(seeds: np.ndarray) -> np.ndarray:
     """Flat index of the nearest seed node (Euclidean, voxel metric) for every node.
 

@@ -16,7 +16,7 @@ Three steps:
    wider than the band) is split by winding numbers at its rim.
 3. **Propagation**: outside the band, the distance to the closest point of the
    nearest band node, found by an exact Euclidean distance transform of the
-   band, then refined by sweeps in which each node takes the closest of its
+   band, then refined by three sweeps in which each node takes the closest of its
    26 neighbours' triangles (Danielsson-style vector propagation), so
    the distance is accurate to a small fraction of a voxel far from the part
    too — the Laplacian of the medial axis stage needs that.
@@ -32,7 +32,7 @@ from scipy import ndimage
 
 from .bvh import closest_point_feature
 from .grid import VoxelGrid
-from .lower_envelope import nearest_seed
+from .lower_envelope import nearest_seed, nearest_seed_label
 from .mesh_edges import pseudonormals
 from .mesh_input import PartMesh
 from .progress import report
@@ -315,7 +315,7 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
             grid, band_mask, regions, region_sign, mixed, tree_cache)
     report(progress, stage, 0.7)
 
-    tri_grid = tri_of[nearest_seed(band_mask).ravel()]
+    tri_grid = nearest_seed_label(tri_of.reshape(grid.shape)).ravel()
     del tri_of
     sdf = _distance_to_labels(tri_grid, tris, grid.origin_array, h, shape)
     spare_tri = np.empty_like(tri_grid)
@@ -327,10 +327,10 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     del spare_tri, spare_dist, tri_grid
     sdf[flat] = np.sqrt(dist2[flat])
     del dist2
-    node_sign = region_sign[regions.ravel()]
-    node_sign[override_nodes] = override_sign
-    node_sign[flat] = sign_band
-    sdf *= node_sign
+    _apply_region_sign(sdf, regions.ravel(), region_sign)
+    del regions
+    sdf[override_nodes] = np.abs(sdf[override_nodes]) * override_sign
+    sdf[flat] *= sign_band
     report(progress, stage, 1.0)
     return SignedDistance(sdf.reshape(grid.shape), flat, closest)
 
@@ -361,6 +361,15 @@ def _resolve_mixed_regions(grid, band_mask, regions, region_sign, mixed, tree_ca
         leaky_nodes = np.flatnonzero(np.isin(regions.ravel(), leaky))
         return region_sign, leaky_nodes, seed_sign[nearest[leaky_nodes]]
     return region_sign, np.empty(0, np.int64), np.empty(0, np.int8)
+
+
+@njit(cache=True, parallel=True)
+def _apply_region_sign(sdf, regions, region_sign):
+    """Give every node its region's sign (band nodes, region 0, keep theirs for now)."""
+    for f in prange(sdf.shape[0]):
+        r = regions[f]
+        if r > 0:
+            sdf[f] *= region_sign[r]
 
 
 @njit(cache=True, inline="always")
