@@ -1,0 +1,120 @@
+"""The batch job inside ``freecadcmd``: open the input, offset, export, save.
+
+``batch_cli`` (the ``varoffset-freecad`` command, in the project's Python)
+writes the job as JSON and starts ``freecadcmd batch_job.py``; ``batch_job.py``
+loads this package and calls ``run_job_file``. The job's keys: ``input``
+(.FCStd or .step/.stp), ``objects`` (names or labels, or null for every
+top-level solid), ``combine``, ``output`` (.FCStd or null), ``stl``, ``step``,
+``steel`` (paths or null), ``options`` (``offset_objects`` keywords),
+``quiet``, ``result`` (where to write the outcome as JSON: ``code`` 0/1/2,
+``message``, ``objects``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import traceback
+
+import FreeCAD
+
+from .errors import WorkbenchError
+from .progress import STAGE_TEXT
+
+PROG = "varoffset-freecad"
+
+
+class StreamProgress:
+    """Progress as ``varoffset-freecad: TITLE: STAGE`` lines on standard error, one per stage."""
+
+    def __init__(self, stream=None):
+        self.stream = stream if stream is not None else sys.stderr
+        self.title = ""
+        self.stage = None
+
+    def set_title(self, title: str) -> None:
+        self.title = title
+        self.stage = None
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        if stage != self.stage:
+            self.stage = stage
+            self.stream.write(f"{PROG}: {self.title}: {STAGE_TEXT.get(stage, stage)}\n")
+            self.stream.flush()
+
+    def close(self) -> None:
+        """Nothing to close."""
+
+
+def open_input(path: str):
+    """A document with the input: the .FCStd itself, or a new one with the STEP's solids."""
+    suffix = os.path.splitext(path)[1].lower()
+    try:
+        if suffix == ".fcstd":
+            doc = FreeCAD.openDocument(path)
+        else:
+            import Import
+
+            doc = FreeCAD.newDocument("Part")
+            Import.insert(path, doc.Name)
+        doc.recompute()
+    except Exception as exc:  # FreeCAD reports unreadable files with several exception types
+        raise WorkbenchError(f"cannot read {path!r} ({exc}) — check that it opens in FreeCAD") from exc
+    if not doc.Objects:
+        raise WorkbenchError(f"no solids read from {path!r} — check that it is a STEP file of solids")
+    return doc
+
+
+def _summary(objects) -> list:
+    rows = []
+    for o in objects:
+        row = {"name": o.Name, "label": o.Label, "type": o.TypeId}
+        if hasattr(o, "SolidStatus"):
+            row.update(triangles=o.Triangles, solid=o.SolidStatus, thickness_mm=[o.ThicknessMin.Value,
+                       o.ThicknessMax.Value], radius_mm=[o.RadiusMin.Value, o.RadiusMax.Value],
+                       voxel_size_mm=o.GridVoxelSize.Value, seconds=o.ComputeSeconds)
+        rows.append(row)
+    return rows
+
+
+def run(job: dict) -> list:
+    """Run a batch job; return the summary of the objects added."""
+    from .export import export_for_comsol
+    from .feature import is_offset_feature
+    from .offset import default_sources, offset_objects
+
+    doc = open_input(job["input"])
+    objects = job.get("objects") or default_sources(doc)
+    if not objects:
+        raise WorkbenchError(f"{job['input']!r} holds no solid — give a file with a Part or PartDesign solid")
+    progress = None if job.get("quiet") else StreamProgress()
+    added = offset_objects(doc, objects, combine=bool(job.get("combine")), progress=progress,
+                           **(job.get("options") or {}))
+    features = [o for o in added if is_offset_feature(o)]
+    if job.get("stl") or job.get("step") or job.get("steel"):
+        export_for_comsol(features, stl_path=job.get("stl"), step_path=job.get("step"),
+                          steel_path=job.get("steel"))
+    if job.get("output"):
+        doc.saveAs(job["output"])
+    return _summary(added)
+
+
+def run_job_file(path: str) -> int:
+    """Run the job in ``path``, write its outcome to ``job['result']``; return the exit code."""
+    with open(path, encoding="utf-8") as fh:
+        job = json.load(fh)
+    outcome = {"code": 0, "message": "", "objects": []}
+    try:
+        outcome["objects"] = run(job)
+    except WorkbenchError as exc:
+        outcome.update(code=2, message=" ".join(str(exc).split()))
+        details = getattr(exc, "details", "")
+        if details:
+            sys.stderr.write(details + "\n")
+    except Exception as exc:  # an internal failure: keep the traceback for the report
+        traceback.print_exc()
+        outcome.update(code=1, message=f"internal failure {type(exc).__name__}: {exc} — please report it")
+    with open(job["result"], "w", encoding="utf-8") as fh:
+        json.dump(outcome, fh, indent=1)
+    return outcome["code"]

@@ -1,0 +1,237 @@
+"""``offset_objects``: the one GUI-free job behind the command, the feature and the batch command.
+
+Every length is in millimetres (FreeCAD's internal unit), coordinates are
+global. The core runs in the worker process (``worker_client``); this module
+tessellates the sources, hands them over, and puts the result into the
+document in one transaction, removing everything it added when anything fails.
+"""
+
+from __future__ import annotations
+
+import json
+
+import FreeCAD
+import Mesh
+import Part
+
+from . import worker_client
+from .errors import SelectionError, WorkbenchError
+from .feature import is_offset_feature, make_mesh_object, make_offset_feature
+from .geometry import auto_linear_deflection, mesh_from_arrays, solid_from_mesh, source_geometry, tessellate
+from .parameters import EXTRA_OPTIONS, PARAMETERS, from_property, split_options
+from .progress import make_progress
+
+TRANSACTION = "Variable offset"
+
+
+def prepare_input(sources, params: dict, extra: dict) -> tuple:
+    """The tessellated sources as ``(vertices (n, 3) float64 mm, faces (m, 3) int64)``.
+
+    Parameters
+    ----------
+    sources : list of App.DocumentObject
+    params : dict
+        ``OffsetParams`` fields (``resolution`` and ``voxel_size`` set the automatic deflection).
+    extra : dict
+        ``linear_deflection`` (mm or None: automatic) and ``angular_deflection`` (degrees).
+    """
+    geometries = [source_geometry(s) for s in sources]
+    linear = extra["linear_deflection"] or auto_linear_deflection(geometries, params["resolution"],
+                                                                  params["voxel_size"])
+    return tessellate(geometries, linear, extra["angular_deflection"])
+
+
+def feature_settings(obj) -> tuple:
+    """``(params, extra)`` read back from the properties of an offset feature."""
+    params = {p.field: from_property(p, getattr(obj, p.prop)) for p in PARAMETERS}
+    params.update({"resolution": int(params["resolution"]), "rays": int(params["rays"]),
+                   "target_faces": int(params["target_faces"]), "smooth_iterations": int(params["smooth_iterations"])})
+    extra = {}
+    for key, (prop, _kind, _group, default, _doc) in EXTRA_OPTIONS.items():
+        value = getattr(getattr(obj, prop), "Value", getattr(obj, prop))
+        extra[key] = None if (default is None and value == 0) else value
+    return params, extra
+
+
+def apply_result(obj, key: str, result: worker_client.WorkerResult, solid_max_faces: int) -> None:
+    """Store a worker result in an offset feature: meshes, solid (unless too many faces), figures."""
+    report = result.report
+    voxel_size = float(report["grid"]["voxel_size"])
+    obj.OffsetMesh = mesh_from_arrays(result.vertices, result.faces)
+    obj.InnerMesh = (mesh_from_arrays(result.inner_vertices, result.inner_faces)
+                     if result.inner_vertices is not None else Mesh.Mesh())
+    triangles = len(result.faces)
+    if triangles > solid_max_faces:
+        solid = None
+        status = (f"not built: {triangles} triangles > SolidMaxFaces {solid_max_faces} (about 50 s per 300k "
+                  "triangles) — use the mesh object, lower TargetFaces or raise SolidMaxFaces")
+    else:
+        solid, status = solid_from_mesh(result.vertices, result.faces, voxel_size)
+    obj.Shape = solid if solid is not None else Part.Shape()
+    obj.SolidStatus = status
+    obj.Triangles = triangles
+    obj.GridVoxelSize = voxel_size
+    thickness, radius = report["thickness"], report["radius"]
+    obj.ThicknessMin = thickness["min"] or 0.0
+    obj.ThicknessMax = thickness["max"] or 0.0
+    obj.RadiusMin = radius["min"] or 0.0
+    obj.RadiusMax = radius["max"] or 0.0
+    obj.ComputeSeconds = float(report["timings_s"]["total"])
+    obj.Warnings = list(result.warnings)
+    obj.Report = json.dumps(report)
+    obj.InputHash = key
+    for warning in result.warnings:
+        FreeCAD.Console.PrintWarning(f"VarOffset {obj.Label}: {warning}\n")
+    if solid is None:
+        FreeCAD.Console.PrintWarning(f"VarOffset {obj.Label}: solid {status}\n")
+
+
+def recompute_feature(obj) -> None:
+    """The feature's ``execute``: re-run the job unless the tessellated sources and parameters are unchanged."""
+    if not obj.Sources:
+        raise SelectionError(f"{obj.Label} has no sources — link the solids to offset in its Sources property")
+    params, extra = feature_settings(obj)
+    vertices, faces = prepare_input(obj.Sources, params, extra)
+    key = worker_client.job_key(vertices, faces, params)
+    if key == obj.InputHash and obj.OffsetMesh.CountFacets > 0:
+        return
+    progress = make_progress(obj.Label)
+    try:
+        result = worker_client.run_worker(vertices, faces, params, progress=progress)
+    finally:
+        progress.close()
+    apply_result(obj, key, result, int(extra["solid_max_faces"]))
+
+
+def _resolve(doc, objects) -> list:
+    if isinstance(objects, str) or not hasattr(objects, "__iter__"):
+        objects = [objects]
+    resolved = []
+    for item in objects:
+        if isinstance(item, str):
+            found = doc.getObject(item) or next(iter(doc.getObjectsByLabel(item)), None)
+            if found is None:
+                candidates = ", ".join(o.Name for o in default_sources(doc)) or "none"
+                raise SelectionError(f"no object named or labelled {item!r} in document {doc.Name!r} — objects "
+                                     f"with solids: {candidates}")
+            item = found
+        if item.Document is not doc:
+            raise SelectionError(f"{item.Label!r} belongs to document {item.Document.Name!r}, not {doc.Name!r} — "
+                                 "select objects of one document")
+        if item not in resolved:
+            resolved.append(item)
+    return resolved
+
+
+def default_sources(doc) -> list:
+    """The solids a batch job offsets when none are named.
+
+    Objects with solid geometry (``Part::Feature`` subtypes and closed
+    ``Mesh::Feature``) that no other such object uses (a Pad inside a Body, a
+    Box inside a Cut are left out), and that are not offsets themselves.
+    """
+    def solid(o):
+        if is_offset_feature(o) or not (o.isDerivedFrom("Part::Feature") or o.isDerivedFrom("Mesh::Feature")):
+            return False
+        try:
+            source_geometry(o)
+        except SelectionError:
+            return False
+        return True
+
+    solids = [o for o in doc.Objects if solid(o)]
+    names = {o.Name for o in solids}
+    return [o for o in solids if not any(p.Name in names for p in o.InList)]
+
+
+def _remove_added(doc, names_before: set) -> None:
+    """Remove every object not in ``names_before``, dependents first."""
+    left = [o.Name for o in doc.Objects if o.Name not in names_before]
+    while left:
+        removable = [n for n in left if not any(p.Name in left for p in doc.getObject(n).InList)] or left[:1]
+        for name in removable:
+            if doc.getObject(name) is not None:
+                doc.removeObject(name)
+        left = [n for n in left if doc.getObject(n) is not None]
+
+
+def offset_objects(doc, objects, combine: bool = False, progress=None, **options) -> list:
+    """Offset solids of a document and add the results to it.
+
+    Parameters
+    ----------
+    doc : App.Document
+    objects : object, name, or list of them
+        ``Part::Feature`` and subtypes (PartDesign bodies and features, Part
+        primitives, links) or closed ``Mesh::Feature`` objects, by object or by
+        name/label.
+    combine : bool
+        Offset the objects together in one run (a multi-cavity mold: separate
+        offsets would overlap with no cut between them) instead of one by one.
+    progress : callable, optional
+        ``progress(stage, fraction)``; default a dialog with Cancel in the GUI,
+        report-view lines in console mode. Raising from it cancels the run.
+    **options
+        ``OffsetParams`` fields (``resolution=``, ``radius_map=``, ``min_offset=``...,
+        lengths in mm; ``scale`` must stay 1) and ``linear_deflection`` (mm,
+        None: a tenth of a voxel), ``angular_deflection`` (degrees, default 15),
+        ``solid_max_faces`` (build the solid up to this many triangles).
+
+    Returns
+    -------
+    list of App.DocumentObject
+        Per source (one for ``combine``): the ``<Source>_VariableOffset``
+        ``Part::FeaturePython``, its ``Mesh::FeaturePython`` mesh and, with
+        ``inner_offset``, the inner offset mesh.
+
+    Raises
+    ------
+    SelectionError, ParameterError, WorkerNotFoundError, WorkerError, Cancelled
+        The document is then as it was: nothing is added before every run
+        succeeded, and a failure while adding removes what was added.
+    """
+    if doc is None:
+        raise SelectionError("no document — open or create one first")
+    sources = _resolve(doc, objects)
+    if not sources:
+        raise SelectionError("nothing to offset — select one or more solids")
+    params, extra = split_options(options)
+    groups = [sources] if combine else [[s] for s in sources]
+    own_progress = progress is None
+    progress = make_progress() if own_progress else progress
+    runs = []
+    try:
+        for group in groups:
+            if hasattr(progress, "set_title"):
+                progress.set_title(", ".join(s.Label for s in group))
+            vertices, faces = prepare_input(group, params, extra)
+            key = worker_client.job_key(vertices, faces, params)
+            runs.append((group, key, worker_client.run_worker(vertices, faces, params, progress=progress)))
+    finally:
+        if own_progress:
+            progress.close()
+    return _add_results(doc, runs, params, extra)
+
+
+def _add_results(doc, runs, params, extra) -> list:
+    names_before = {o.Name for o in doc.Objects}
+    doc.openTransaction(TRANSACTION)
+    added = []
+    try:
+        for group, key, result in runs:
+            feature = make_offset_feature(doc, group, params, extra)
+            apply_result(feature, key, result, int(extra["solid_max_faces"]))
+            added += [feature, make_mesh_object(doc, feature, "offset")]
+            if result.inner_vertices is not None:
+                added.append(make_mesh_object(doc, feature, "inner"))
+        doc.recompute(added)
+        broken = [o for o in added if not o.isValid()]
+        if broken:
+            raise WorkbenchError(f"{', '.join(o.Label for o in broken)} failed to recompute "
+                                 f"({', '.join(map(str, broken[0].State))}) — see the report view")
+        doc.commitTransaction()
+    except BaseException:
+        doc.abortTransaction()
+        _remove_added(doc, names_before)
+        raise
+    return added

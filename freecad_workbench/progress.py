@@ -1,0 +1,93 @@
+"""Progress of a worker run: the report view in console mode, a dialog with Cancel in the GUI.
+
+A progress object is called as ``progress(stage, fraction)`` (the core's
+callback) and has ``set_title(text)`` and ``close()``. The dialog raises
+``Cancelled`` from the call after the user pressed Cancel, which kills the worker.
+"""
+
+from __future__ import annotations
+
+import FreeCAD
+
+from .errors import Cancelled
+
+STAGES = ("input", "signed_distance", "medial_axis", "shape_diameter", "offset_field", "isosurface",
+          "postprocess", "inner_offset")
+"""The core's stages in order (``varoffset_core.progress.STAGES``)."""
+
+STAGE_TEXT = {"input": "reading the part", "signed_distance": "signed distance", "medial_axis": "medial axis",
+              "shape_diameter": "wall thickness", "offset_field": "offset field", "isosurface": "isosurface",
+              "postprocess": "decimation and checks", "inner_offset": "inner offset"}
+
+
+def overall_fraction(stage: str, fraction: float) -> float:
+    """The run's fraction done, counting every stage alike (0..1)."""
+    index = STAGES.index(stage) if stage in STAGES else 0
+    return min(1.0, (index + max(0.0, min(1.0, fraction))) / len(STAGES))
+
+
+class ConsoleProgress:
+    """One report-view line per stage (console mode and batch jobs)."""
+
+    def __init__(self, title: str = ""):
+        self.title = title
+        self.stage = None
+
+    def set_title(self, title: str) -> None:
+        """Name the part being offset."""
+        self.title = title
+        self.stage = None
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        if stage != self.stage:
+            self.stage = stage
+            FreeCAD.Console.PrintMessage(f"VarOffset {self.title}: {STAGE_TEXT.get(stage, stage)}\n")
+
+    def close(self) -> None:
+        """Nothing to close."""
+
+
+if FreeCAD.GuiUp:
+    import FreeCADGui
+    from PySide import QtCore, QtGui
+
+    class DialogProgress:
+        """A modal progress dialog with a Cancel button; the GUI keeps repainting while the worker runs."""
+
+        STEPS = 1000
+
+        def __init__(self, title: str = ""):
+            self.title = title
+            self.dialog = QtGui.QProgressDialog(f"Variable offset {title}", "Cancel", 0, self.STEPS,
+                                                FreeCADGui.getMainWindow())
+            self.dialog.setWindowTitle("Variable offset")
+            self.dialog.setWindowModality(QtCore.Qt.WindowModal)
+            self.dialog.setMinimumDuration(0)
+            self.dialog.setAutoClose(False)
+            self.dialog.setAutoReset(False)
+            self.dialog.setValue(0)
+            self.dialog.show()
+            QtGui.QApplication.processEvents()
+
+        def set_title(self, title: str) -> None:
+            """Name the part being offset."""
+            self.title = title
+
+        def __call__(self, stage: str, fraction: float) -> None:
+            if self.dialog.wasCanceled():
+                raise Cancelled("cancelled by the user — nothing was added to the document")
+            self.dialog.setLabelText(f"Variable offset {self.title}: {STAGE_TEXT.get(stage, stage)}")
+            self.dialog.setValue(int(round(self.STEPS * overall_fraction(stage, fraction))))
+            QtGui.QApplication.processEvents()
+
+        def close(self) -> None:
+            """Hide the dialog."""
+            self.dialog.close()
+            self.dialog.deleteLater()
+
+
+def make_progress(title: str = ""):
+    """A dialog with Cancel in the GUI, report-view lines in console mode."""
+    if FreeCAD.GuiUp:
+        return DialogProgress(title)
+    return ConsoleProgress(title)

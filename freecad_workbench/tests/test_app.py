@@ -1,0 +1,550 @@
+"""The workbench inside FreeCAD, headless: ``freecadcmd -t freecad_workbench.tests.test_app``.
+
+Runs the core in the real worker, so it needs a worker Python (the preference,
+``VAROFFSET_PYTHON`` or the Mod's ``.venv``); the classes that run the core are
+skipped with the reason when there is none. Lengths in mm; tolerances in voxels
+of the run (``GridVoxelSize``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+import unittest
+
+import numpy as np
+
+import FreeCAD
+import Mesh
+import MeshPart
+import Part
+
+import freecad_workbench
+from freecad_workbench import offset as offset_module
+from freecad_workbench import worker_client
+from freecad_workbench.errors import (Cancelled, ParameterError, SelectionError, WorkerError,
+                                      WorkerNotFoundError)
+from freecad_workbench.feature import OffsetMesh, VariableOffset
+from freecad_workbench.geometry import mesh_arrays
+from freecad_workbench.parameters import PARAMETERS, PREFERENCES_PATH, WORKER_PYTHON_PREFERENCE, to_property
+from freecad_workbench.tests.checks import winding_numbers
+
+RADIUS = 3.0
+FAST = {"resolution": 48, "target_faces": 2000}
+BOX_OPTIONS = dict(FAST, radius_map=f"constant:{RADIUS}")
+SURFACE_SAMPLES = 300
+
+
+def quiet(stage, fraction):
+    """A progress callback that prints nothing."""
+
+
+def _worker_missing() -> str:
+    try:
+        worker_client.find_worker_python()
+    except WorkerNotFoundError as exc:
+        return str(exc)
+    return ""
+
+
+def needs_worker(cls):
+    """Skip a test class, with the reason, when no worker Python is set up."""
+    reason = _worker_missing()
+    return unittest.skipIf(bool(reason), f"no varoffset worker Python: {reason}")(cls)
+
+
+@contextlib.contextmanager
+def worker_preference(path: str):
+    """Set the worker-Python preference (which wins over VAROFFSET_PYTHON) for a while."""
+    prefs = FreeCAD.ParamGet(PREFERENCES_PATH)
+    before = prefs.GetString(WORKER_PYTHON_PREFERENCE, "")
+    prefs.SetString(WORKER_PYTHON_PREFERENCE, path)
+    try:
+        yield
+    finally:
+        prefs.SetString(WORKER_PYTHON_PREFERENCE, before)
+
+
+def worker_processes() -> list:
+    """Process ids of this process's running workers (Linux /proc; empty elsewhere)."""
+    found = []
+    for entry in os.listdir("/proc") if os.path.isdir("/proc") else []:
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as fh:
+                parent = int(fh.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{entry}/cmdline", "rb") as fh:
+                command = fh.read().decode(errors="replace")
+        except (OSError, ValueError, IndexError):
+            continue
+        if parent == os.getpid() and worker_client.WORKER_MODULE in command:
+            found.append(int(entry))
+    return found
+
+
+def new_document(name: str):
+    doc = FreeCAD.newDocument(name)
+    doc.UndoMode = 1
+    return doc
+
+
+def snapshot(doc) -> tuple:
+    """What must not change when a run fails: the object names and the undo stack."""
+    return sorted(o.Name for o in doc.Objects), doc.UndoCount, doc.RedoCount
+
+
+def make_box(doc, name="Box", length=40.0, width=30.0, height=10.0, x=0.0):
+    box = doc.addObject("Part::Box", name)
+    box.Length, box.Width, box.Height = length, width, height
+    box.Placement.Base = FreeCAD.Vector(x, 0, 0)
+    doc.recompute()
+    return box
+
+
+def make_pad(doc, length=6.0):
+    """A PartDesign Body with a 30 x 20 mm rectangle padded by ``length`` along z."""
+    body = doc.addObject("PartDesign::Body", "Body")
+    sketch = body.newObject("Sketcher::SketchObject", "Sketch")
+    sketch.Support = (doc.getObject("XY_Plane"), [""])
+    sketch.MapMode = "FlatFace"
+    corners = [FreeCAD.Vector(0, 0, 0), FreeCAD.Vector(30, 0, 0), FreeCAD.Vector(30, 20, 0), FreeCAD.Vector(0, 20, 0)]
+    for i in range(4):
+        sketch.addGeometry(Part.LineSegment(corners[i], corners[(i + 1) % 4]), False)
+    pad = body.newObject("PartDesign::Pad", "Pad")
+    pad.Profile = sketch
+    pad.Length = length
+    doc.recompute()
+    return body, sketch, pad
+
+
+RIB, GAPS, RIB_HEIGHT, PLATE, RIB_LENGTH, MARGIN = 2.0, (6.0, 8.0), 20.0, 2.0, 40.0, 10.0
+RIB_RESOLUTION = 64
+"""Voxel about 1.1 mm: the cut keeps 2 voxels (2.2 mm) from the ribs, so it fits into the 6 mm gap."""
+
+
+def make_rib_section(doc):
+    """Ribs on a plate (the core's ``rib_section`` fixture): returns the object and the gaps' x ranges."""
+    xs = [0.0]
+    for gap in GAPS:
+        xs.append(xs[-1] + RIB + gap)
+    centre = 0.5 * (xs[0] + xs[-1])
+    xs = [x - centre for x in xs]
+    width = xs[-1] - xs[0] + RIB + 2 * MARGIN
+    shape = Part.makeBox(width, RIB_LENGTH, PLATE, FreeCAD.Vector(-width / 2, -RIB_LENGTH / 2, 0))
+    for x in xs:
+        shape = shape.fuse(Part.makeBox(RIB, RIB_LENGTH, RIB_HEIGHT,
+                                        FreeCAD.Vector(x - RIB / 2, -RIB_LENGTH / 2, PLATE)))
+    ribs = doc.addObject("Part::Feature", "Ribs")
+    ribs.Shape = shape.removeSplitter()
+    doc.recompute()
+    gaps = [(xs[i] + RIB / 2, xs[i + 1] - RIB / 2) for i in range(len(xs) - 1)]
+    return ribs, gaps
+
+
+def surface_points(shape, count: int = SURFACE_SAMPLES) -> np.ndarray:
+    """The corners of a fine tessellation and ``count`` random points on it (fixed seed), (n, 3) mm."""
+    vertices, faces = mesh_arrays(MeshPart.meshFromShape(Shape=shape, LinearDeflection=0.01,
+                                                         AngularDeflection=0.1, Relative=False))
+    triangles = vertices[faces]
+    areas = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]),
+                                 axis=1)
+    rng = np.random.default_rng(3)
+    chosen = rng.choice(len(faces), size=count, p=areas / areas.sum())
+    u, v = rng.random((2, count))
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = triangles[chosen]
+    random_points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    return np.concatenate([vertices, random_points])
+
+
+def solid_triangles(shape) -> tuple:
+    """The triangles of a solid made of planar triangles, as ``(vertices, faces)``."""
+    points, triangles = shape.tessellate(0.01)
+    return np.array(points, dtype=np.float64).reshape(-1, 3), np.array(triangles, dtype=np.int64).reshape(-1, 3)
+
+
+class OffsetAssertions:
+    """The checks every offset must pass."""
+
+    def assert_offset(self, added, sources):
+        feature, mesh_object = added[0], added[1]
+        base = sources[0].Name if len(sources) == 1 else "_".join(s.Name for s in sources)
+        self.assertEqual(feature.Name, f"{base}_VariableOffset")
+        self.assertEqual(feature.TypeId, "Part::FeaturePython")
+        self.assertIsInstance(feature.Proxy, VariableOffset)
+        self.assertEqual(mesh_object.Name, f"{base}_VariableOffsetMesh")
+        self.assertEqual(mesh_object.TypeId, "Mesh::FeaturePython")
+        self.assertIsInstance(mesh_object.Proxy, OffsetMesh)
+        self.assertEqual(list(feature.Sources), list(sources))
+        self.assertIs(mesh_object.Offset, feature)
+        for obj in added:
+            self.assertTrue(obj.isValid(), f"{obj.Name} is {obj.State}")
+
+        mesh = mesh_object.Mesh
+        self.assertTrue(mesh.isSolid(), "the offset mesh is not watertight")
+        self.assertFalse(mesh.hasNonManifolds())
+        self.assertEqual(mesh.CountFacets, feature.Triangles)
+        vertices, faces = mesh_arrays(mesh)
+        points = np.concatenate([surface_points(s.Shape) for s in sources])
+        winding = winding_numbers(vertices, faces, points)
+        self.assertGreater(winding.min(), 0.99, "a point of the source lies outside the offset mesh")
+
+        solid = feature.Shape
+        self.assertTrue(feature.SolidStatus.startswith("built"), feature.SolidStatus)
+        self.assertFalse(solid.isNull())
+        self.assertTrue(solid.isValid())
+        self.assertTrue(solid.isClosed())
+        self.assertGreaterEqual(len(solid.Solids), 1)
+        self.assertAlmostEqual(solid.Volume / mesh.Volume, 1.0, delta=1e-3)
+        solid_vertices, solid_faces = solid_triangles(solid)
+        self.assertGreater(winding_numbers(solid_vertices, solid_faces, points).min(), 0.99,
+                           "a point of the source lies outside the offset solid")
+        centre = sources[0].Shape.Solids[0].CenterOfMass
+        self.assertTrue(solid.isInside(centre, 1e-6, True))
+        return feature, mesh_object
+
+
+class TestPackage(unittest.TestCase):
+    """Init.py and the package, without a worker."""
+
+    def test_init_registers_the_tests(self):
+        self.assertIn("freecad_workbench.tests.test_app", FreeCAD.__unit_test__)
+
+    def test_package_imports_only_freecad_stdlib_and_numpy(self):
+        import freecad_workbench.commands  # noqa: F401 (the GUI module imports in console mode)
+        import freecad_workbench.export  # noqa: F401
+
+        self.assertTrue(callable(freecad_workbench.offset_objects))
+        self.assertTrue(callable(freecad_workbench.export_for_comsol))
+        for name in ("varoffset_core", "trimesh", "scipy", "numba", "skimage", "build123d", "pymeshlab"):
+            self.assertNotIn(name, sys.modules, f"the workbench imported {name}")
+        self.assertFalse(hasattr(freecad_workbench.commands, "OffsetTaskPanel"), "GUI code ran in console mode")
+
+    def test_new_feature_has_the_core_defaults(self):
+        doc = new_document("VarOffsetDefaults")
+        try:
+            obj = doc.addObject("Part::FeaturePython", "Probe")
+            VariableOffset(obj)
+            for p in PARAMETERS:
+                value = getattr(obj, p.prop)
+                self.assertEqual(getattr(value, "Value", value), to_property(p, p.default), p.prop)
+        finally:
+            FreeCAD.closeDocument(doc.Name)
+
+
+@needs_worker
+class TestBox(unittest.TestCase, OffsetAssertions):
+    """A Part::Box, offset by a constant 3 mm."""
+
+    def setUp(self):
+        self.doc = new_document("VarOffsetBox")
+        self.box = make_box(self.doc)
+        self.folder = tempfile.mkdtemp(prefix="varoffset-test-")
+
+    def tearDown(self):
+        for doc in list(FreeCAD.listDocuments().values()):
+            if doc.Name.startswith("VarOffsetBox"):
+                FreeCAD.closeDocument(doc.Name)
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+    def offset(self, doc=None, box=None):
+        return freecad_workbench.offset_objects(doc or self.doc, [box or self.box], progress=quiet, **BOX_OPTIONS)
+
+    def assert_box_bounds(self, feature, length):
+        h = feature.GridVoxelSize.Value
+        bounds = feature.OffsetMesh.BoundBox
+        expected = ((-RADIUS, length + RADIUS), (-RADIUS, 30 + RADIUS), (-RADIUS, 10 + RADIUS))
+        for (low, high), got in zip(expected, ((bounds.XMin, bounds.XMax), (bounds.YMin, bounds.YMax),
+                                               (bounds.ZMin, bounds.ZMax))):
+            self.assertAlmostEqual(got[0], low, delta=h)
+            self.assertAlmostEqual(got[1], high, delta=h)
+
+    def test_objects_mesh_and_solid(self):
+        added = self.offset()
+        self.assertEqual(len(added), 2)
+        feature, _ = self.assert_offset(added, [self.box])
+        self.assert_box_bounds(feature, 40.0)
+        self.assertAlmostEqual(feature.RadiusMin.Value, RADIUS)
+        self.assertAlmostEqual(feature.RadiusMax.Value, RADIUS)
+        report = json.loads(feature.Report)
+        self.assertEqual(report["output"]["triangles"], feature.Triangles)
+        self.assertAlmostEqual(report["grid"]["voxel_size"], feature.GridVoxelSize.Value)
+        self.assertEqual(feature.Resolution, BOX_OPTIONS["resolution"])
+        self.assertEqual(feature.RadiusMap, BOX_OPTIONS["radius_map"])
+
+    def test_undo_removes_everything_added(self):
+        before = snapshot(self.doc)
+        added = [o.Name for o in self.offset()]
+        self.assertEqual(self.doc.UndoCount, before[1] + 1)
+        self.doc.undo()
+        self.assertEqual(sorted(o.Name for o in self.doc.Objects), before[0])
+        for name in added:
+            self.assertIsNone(self.doc.getObject(name))
+
+    def test_length_change_recomputes_the_offset(self):
+        feature, mesh_object = self.offset()
+        launches = worker_client.launches
+        self.box.Length = 55.0
+        self.doc.recompute()
+        self.assertTrue(feature.isValid(), feature.State)
+        self.assertEqual(worker_client.launches, launches + 1)
+        self.assert_box_bounds(feature, 55.0)
+        self.assertAlmostEqual(mesh_object.Mesh.BoundBox.XMax, feature.OffsetMesh.BoundBox.XMax)
+        self.assertAlmostEqual(feature.Shape.BoundBox.XMax, feature.OffsetMesh.BoundBox.XMax, delta=1e-6)
+
+    def test_unchanged_input_costs_nothing(self):
+        feature, _ = self.offset()
+        launches = worker_client.launches
+        feature.touch()
+        self.doc.recompute()
+        self.assertEqual(worker_client.launches, launches)
+        other = new_document("VarOffsetBoxAgain")
+        self.offset(other, make_box(other))
+        self.assertEqual(worker_client.launches, launches)
+
+    def test_save_close_reopen_recompute(self):
+        self.offset()
+        path = os.path.join(self.folder, "box.FCStd")
+        self.doc.saveAs(path)
+        FreeCAD.closeDocument(self.doc.Name)
+        worker_client.clear_cache()
+        doc = FreeCAD.openDocument(path)
+        feature, box = doc.getObject("Box_VariableOffset"), doc.getObject("Box")
+        self.assertIsInstance(feature.Proxy, VariableOffset)
+        self.assertIsInstance(doc.getObject("Box_VariableOffsetMesh").Proxy, OffsetMesh)
+        self.assertEqual(feature.Resolution, BOX_OPTIONS["resolution"])
+        self.assertTrue(feature.Shape.isValid())
+        self.assertGreater(feature.OffsetMesh.CountFacets, 0)
+        launches = worker_client.launches
+        feature.touch()
+        doc.recompute()
+        self.assertEqual(worker_client.launches, launches, "an unchanged reopened feature ran the worker")
+        box.Length = 50.0
+        doc.recompute()
+        self.assertEqual(worker_client.launches, launches + 1)
+        self.assertTrue(feature.isValid(), feature.State)
+        self.assert_box_bounds(feature, 50.0)
+        self.assertAlmostEqual(doc.getObject("Box_VariableOffsetMesh").Mesh.BoundBox.XMax,
+                               feature.OffsetMesh.BoundBox.XMax)
+        FreeCAD.closeDocument(doc.Name)
+
+    def test_export_for_comsol(self):
+        feature, _ = self.offset()
+        stl, step = os.path.join(self.folder, "mold.stl"), os.path.join(self.folder, "mold.step")
+        steel_stl, steel_step = os.path.join(self.folder, "steel.stl"), os.path.join(self.folder, "steel.step")
+        written = freecad_workbench.export_for_comsol([feature], stl_path=stl, step_path=step, steel_path=steel_stl)
+        self.assertEqual(written, [stl, step, steel_stl])
+        both = Mesh.Mesh(stl)
+        self.assertEqual(both.countComponents(), 2)
+        self.assertAlmostEqual(both.Volume, feature.OffsetMesh.Volume + self.box.Shape.Volume,
+                               delta=1e-3 * both.Volume)
+        with open(step, encoding="utf-8", errors="replace") as fh:
+            self.assertEqual(fh.read().count("MANIFOLD_SOLID_BREP"), 2, "the STEP lacks the part or the offset")
+        steel = Mesh.Mesh(steel_stl)
+        self.assertAlmostEqual(steel.Volume, feature.OffsetMesh.Volume - self.box.Shape.Volume,
+                               delta=1e-3 * steel.Volume)
+        freecad_workbench.export_for_comsol([feature], steel_path=steel_step)
+        steel_solid = Part.read(steel_step)
+        self.assertAlmostEqual(steel_solid.Volume, feature.Shape.Volume - self.box.Shape.Volume,
+                               delta=1e-3 * steel_solid.Volume)
+        with self.assertRaises(SelectionError):
+            freecad_workbench.export_for_comsol([self.box], stl_path=stl)
+
+
+@needs_worker
+class TestPad(unittest.TestCase, OffsetAssertions):
+    """A PartDesign Pad, offset with the paper's radius map."""
+
+    def setUp(self):
+        self.doc = new_document("VarOffsetPad")
+        self.body, self.sketch, self.pad = make_pad(self.doc, 6.0)
+
+    def tearDown(self):
+        FreeCAD.closeDocument(self.doc.Name)
+
+    def test_pad_offset_and_length_change(self):
+        added = freecad_workbench.offset_objects(self.doc, [self.pad], progress=quiet, **FAST)
+        feature, mesh_object = self.assert_offset(added, [self.pad])
+        h = feature.GridVoxelSize.Value
+        top = feature.OffsetMesh.BoundBox.ZMax
+        self.assertGreater(top - 6.0, feature.RadiusMin.Value - h)
+        self.pad.Length = 12.0
+        self.doc.recompute()
+        self.assertTrue(feature.isValid(), feature.State)
+        self.assertAlmostEqual(feature.OffsetMesh.BoundBox.ZMax - top, 6.0, delta=1.5 * h)
+        self.assertAlmostEqual(mesh_object.Mesh.BoundBox.ZMax, feature.OffsetMesh.BoundBox.ZMax)
+        self.assertTrue(feature.Shape.isValid())
+
+
+@needs_worker
+class TestRibSection(unittest.TestCase, OffsetAssertions):
+    """Ribs on a plate: the offset fills the gaps and is cut by a slit in the middle of each."""
+
+    def setUp(self):
+        self.doc = new_document("VarOffsetRibs")
+        self.ribs, self.gaps = make_rib_section(self.doc)
+
+    def tearDown(self):
+        FreeCAD.closeDocument(self.doc.Name)
+
+    def test_rib_section_offset_is_cut_between_ribs(self):
+        added = freecad_workbench.offset_objects(self.doc, [self.ribs], progress=quiet,
+                                                 **dict(FAST, resolution=RIB_RESOLUTION))
+        feature, mesh_object = self.assert_offset(added, [self.ribs])
+        vertices, faces = mesh_arrays(mesh_object.Mesh)
+        h = feature.GridVoxelSize.Value
+        z = PLATE + 0.6 * RIB_HEIGHT
+        for left, right in self.gaps:
+            across = np.array([(x, 0.0, z) for x in np.linspace(left, right, 41)])
+            winding = winding_numbers(vertices, faces, across)
+            near_walls = np.abs(across[:, 0] - left) <= 1.0
+            near_walls |= np.abs(across[:, 0] - right) <= 1.0
+            self.assertGreater(winding[near_walls].min(), 0.5, "the gap is not filled next to the ribs")
+            self.assertLess(winding.min(), 0.5, f"no slit in the gap {left:.1f}..{right:.1f} mm")
+            outside = across[winding < 0.5, 0]
+            self.assertLess(outside.max() - outside.min(), 2 * h, "the slit is wider than two voxels")
+            self.assertAlmostEqual(0.5 * (outside.max() + outside.min()), 0.5 * (left + right), delta=h)
+
+
+@needs_worker
+class TestCombine(unittest.TestCase, OffsetAssertions):
+    """Two cavities offset together: one feature, one run."""
+
+    def test_combined_offset(self):
+        doc = new_document("VarOffsetCombine")
+        try:
+            a = make_box(doc, "BoxA", 20.0, 20.0, 6.0, x=0.0)
+            b = make_box(doc, "BoxB", 20.0, 20.0, 6.0, x=26.0)
+            launches = worker_client.launches
+            added = freecad_workbench.offset_objects(doc, ["BoxA", "BoxB"], combine=True, progress=quiet,
+                                                     **BOX_OPTIONS)
+            self.assertEqual(worker_client.launches, launches + 1)
+            self.assertEqual(len(added), 2)
+            self.assert_offset(added, [a, b])
+        finally:
+            FreeCAD.closeDocument(doc.Name)
+
+
+def _fake_python(folder: str, stderr: str, code: int) -> str:
+    """An executable that prints ``stderr`` and exits with ``code``: a broken worker."""
+    path = os.path.join(folder, "python")
+    with open(path, "w") as fh:
+        fh.write("#!/bin/sh\n" + "".join(f"echo '{line}' >&2\n" for line in stderr.splitlines()) + f"exit {code}\n")
+    os.chmod(path, 0o755)
+    return path
+
+
+class TestFailures(unittest.TestCase):
+    """Failures leave the document as it was, with a clear message."""
+
+    def setUp(self):
+        self.doc = new_document("VarOffsetFailures")
+        self.box = make_box(self.doc)
+        self.folder = tempfile.mkdtemp(prefix="varoffset-test-")
+        worker_client.clear_cache()
+
+    def tearDown(self):
+        FreeCAD.closeDocument(self.doc.Name)
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+    def run_failing(self, error, objects=None, **options):
+        before = snapshot(self.doc)
+        with self.assertRaises(error) as caught:
+            freecad_workbench.offset_objects(self.doc, objects or [self.box], progress=quiet,
+                                             **(options or BOX_OPTIONS))
+        self.assertEqual(snapshot(self.doc), before)
+        self.assertIn(" — ", str(caught.exception), "the message lacks what to do")
+        return str(caught.exception)
+
+    def test_missing_worker(self):
+        with worker_preference("/nonexistent/python"):
+            message = self.run_failing(WorkerNotFoundError)
+        self.assertIn("/nonexistent/python", message)
+        self.assertIn("preference", message)
+
+    def test_broken_worker(self):
+        python = _fake_python(self.folder, "Traceback (most recent call last):\n"
+                                           "ModuleNotFoundError: No module named 'numba'", 1)
+        with worker_preference(python):
+            message = self.run_failing(WorkerNotFoundError)
+        self.assertIn("numba", message)
+        self.assertIn("pip install", message)
+
+    def test_crashing_worker(self):
+        python = _fake_python(self.folder, "varoffset-worker: error: internal failure RuntimeError: boom — "
+                                           "please report it with the job file", 1)
+        with worker_preference(python):
+            message = self.run_failing(WorkerError)
+        self.assertIn("boom", message)
+
+    def test_selection_errors(self):
+        sketch = self.doc.addObject("Sketcher::SketchObject", "Sketch")
+        sketch.addGeometry(Part.LineSegment(FreeCAD.Vector(0, 0, 0), FreeCAD.Vector(10, 0, 0)), False)
+        self.doc.recompute()
+        self.assertIn("not a solid", self.run_failing(SelectionError, [sketch]))
+        self.assertIn("'Nope'", self.run_failing(SelectionError, ["Nope"]))
+        self.assertIn("resolutoin", self.run_failing(ParameterError, resolutoin=48))
+        self.assertIn("scale", self.run_failing(ParameterError, scale=2.0))
+
+    def test_failure_while_adding_removes_everything(self):
+        params, extra = offset_module.split_options(BOX_OPTIONS)
+        vertices, faces = offset_module.prepare_input([self.box], params, extra)
+        mesh = Mesh.createBox(46.0, 36.0, 16.0)
+        mesh.translate(20.0, 15.0, 5.0)
+        fake_vertices, fake_faces = mesh_arrays(mesh)
+        stats = {"min": RADIUS, "median": RADIUS, "max": RADIUS}
+        report = {"grid": {"voxel_size": 1.0}, "thickness": stats, "radius": stats, "timings_s": {"total": 0.0}}
+        worker_client.remember(worker_client.job_key(vertices, faces, params),
+                               worker_client.WorkerResult(fake_vertices, fake_faces, None, None, report, []))
+
+        def fail(*args, **kwargs):
+            raise RuntimeError("disk full")
+
+        original = offset_module.make_mesh_object
+        offset_module.make_mesh_object = fail
+        try:
+            before = snapshot(self.doc)
+            with self.assertRaises(RuntimeError):
+                freecad_workbench.offset_objects(self.doc, [self.box], progress=quiet, **BOX_OPTIONS)
+            self.assertEqual(snapshot(self.doc), before)
+        finally:
+            offset_module.make_mesh_object = original
+        self.doc.UndoMode = 0
+        before = snapshot(self.doc)
+        offset_module.make_mesh_object = fail
+        try:
+            with self.assertRaises(RuntimeError):
+                freecad_workbench.offset_objects(self.doc, [self.box], progress=quiet, **BOX_OPTIONS)
+        finally:
+            offset_module.make_mesh_object = original
+        self.assertEqual(snapshot(self.doc), before, "with undo off the added objects were not removed")
+
+    @unittest.skipIf(bool(_worker_missing()), "no varoffset worker Python")
+    def test_core_error_comes_through(self):
+        message = self.run_failing(WorkerError, radius_map="nonsense", resolution=48)
+        self.assertIn("nonsense", message)
+
+    @unittest.skipIf(bool(_worker_missing()), "no varoffset worker Python")
+    def test_cancel_kills_the_worker(self):
+        def cancel(stage, fraction):
+            if stage != "input":
+                raise Cancelled("cancelled by the test — nothing changed")
+
+        before = snapshot(self.doc)
+        started = time.perf_counter()
+        with self.assertRaises(Cancelled):
+            freecad_workbench.offset_objects(self.doc, [self.box], progress=cancel, resolution=160)
+        self.assertEqual(snapshot(self.doc), before)
+        self.assertLess(time.perf_counter() - started, 30.0)
+        self.assertEqual(worker_processes(), [], "the cancelled worker still runs")
+
+
+if __name__ == "__main__":
+    unittest.main()

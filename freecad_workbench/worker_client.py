@@ -1,0 +1,283 @@
+"""Running the core in its own Python: finding the interpreter, the job files, progress, cancel, cache.
+
+Standard library and numpy only, so it runs inside FreeCAD's Python. The
+protocol is the one of ``varoffset_core.worker`` (see its docstring): the part
+goes out as an ``.npz`` with ``vertices`` (n, 3) float64 mm and ``faces``
+(m, 3) int64, the offset comes back the same way, progress arrives as
+``varoffset-progress STAGE FRACTION`` lines.
+
+The interpreter is, in this order: the FreeCAD preference
+``Mod/VarOffset/WorkerPython``, the environment variable ``VAROFFSET_PYTHON``,
+the ``.venv`` in the folder that holds ``freecad_workbench`` (the Mod folder).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict, namedtuple
+import hashlib
+import json
+import os
+import queue
+import shutil
+import subprocess
+import tempfile
+import threading
+
+import numpy as np
+
+from .errors import WorkerError, WorkerNotFoundError
+from .parameters import PREFERENCES_PATH, WORKER_PYTHON_PREFERENCE
+
+ENV_PYTHON = "VAROFFSET_PYTHON"
+WORKER_MODULE = "varoffset_core.worker"
+POLL_SECONDS = 0.1
+CACHE_SIZE = 16
+SETUP_HINT = "see docs/freecad.md, 'Worker environment'"
+
+WorkerResult = namedtuple("WorkerResult", "vertices faces inner_vertices inner_faces report warnings")
+"""What a run returns: ``vertices`` (n, 3) float64 mm and ``faces`` (m, 3) int64 of the offset,
+``inner_vertices``/``inner_faces`` of the inner offset or None, the core's ``report`` dict,
+the core's ``warnings`` (list of str)."""
+
+_CACHE: "OrderedDict[str, WorkerResult]" = OrderedDict()
+launches = 0
+"""Worker processes started by this process (the tests check that cached runs start none)."""
+
+
+def module_folder() -> str:
+    """The folder holding ``freecad_workbench`` (the Mod folder when installed as a FreeCAD Mod)."""
+    return os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _venv_python(folder: str) -> str:
+    if os.name == "nt":
+        return os.path.join(folder, ".venv", "Scripts", "python.exe")
+    return os.path.join(folder, ".venv", "bin", "python")
+
+
+def _preference() -> str:
+    try:
+        import FreeCAD
+    except ImportError:
+        return ""
+    return FreeCAD.ParamGet(PREFERENCES_PATH).GetString(WORKER_PYTHON_PREFERENCE, "").strip()
+
+
+def find_worker_python() -> tuple:
+    """The worker's interpreter and where it was configured.
+
+    Returns
+    -------
+    path : str
+    source : str
+        ``"preference"``, ``"VAROFFSET_PYTHON"`` or ``".venv"``.
+
+    Raises
+    ------
+    WorkerNotFoundError
+        A configured path that is not an executable file, or nothing configured.
+    """
+    configured = ((_preference(), f"the FreeCAD preference {PREFERENCES_PATH}/{WORKER_PYTHON_PREFERENCE}"),
+                  (os.environ.get(ENV_PYTHON, "").strip(), f"the environment variable {ENV_PYTHON}"))
+    for path, where in configured:
+        if not path:
+            continue
+        if not (os.path.isfile(path) and os.access(path, os.X_OK)):
+            raise WorkerNotFoundError(f"the varoffset worker Python {path!r} (from {where}) is not an executable "
+                                      f"file — point it at the python of the environment where varoffset is "
+                                      f"installed ({SETUP_HINT})")
+        return path, "preference" if where.startswith("the FreeCAD") else ENV_PYTHON
+    venv = _venv_python(module_folder())
+    if os.path.isfile(venv) and os.access(venv, os.X_OK):
+        return venv, ".venv"
+    raise WorkerNotFoundError(
+        f"no Python environment for the varoffset worker: none set in the preference "
+        f"{PREFERENCES_PATH}/{WORKER_PYTHON_PREFERENCE} or in {ENV_PYTHON}, and no {venv} — create it with "
+        f"'python3 -m venv {os.path.dirname(os.path.dirname(venv))} && {venv} -m pip install {module_folder()}' "
+        f"({SETUP_HINT})")
+
+
+def worker_environment() -> dict:
+    """The worker's environment: this process's, without ``PYTHONHOME``, the Mod folder first on ``PYTHONPATH``.
+
+    The Mod folder goes first only when it holds ``varoffset_core`` (a checkout of
+    the repository), so the worker runs the core of the same checkout.
+    """
+    env = dict(os.environ)
+    env.pop("PYTHONHOME", None)
+    folder = module_folder()
+    if os.path.isdir(os.path.join(folder, "varoffset_core")):
+        rest = env.get("PYTHONPATH", "")
+        env["PYTHONPATH"] = folder + (os.pathsep + rest if rest else "")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def job_key(vertices: np.ndarray, faces: np.ndarray, params: dict) -> str:
+    """SHA-256 of the tessellated input and the parameters: the cache key of a run.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64, mm
+    faces : (m, 3) int64
+    params : dict
+        ``OffsetParams`` fields.
+    """
+    digest = hashlib.sha256()
+    digest.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
+    digest.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
+    digest.update(json.dumps(params, sort_keys=True).encode())
+    return digest.hexdigest()
+
+
+def cached(key: str):
+    """The cached result of ``key`` or None."""
+    result = _CACHE.get(key)
+    if result is not None:
+        _CACHE.move_to_end(key)
+    return result
+
+
+def remember(key: str, result: WorkerResult) -> None:
+    """Keep ``result`` under ``key`` (the last ``CACHE_SIZE`` runs are kept)."""
+    _CACHE[key] = result
+    _CACHE.move_to_end(key)
+    while len(_CACHE) > CACHE_SIZE:
+        _CACHE.popitem(last=False)
+
+
+def clear_cache() -> None:
+    """Forget every cached run."""
+    _CACHE.clear()
+
+
+def _pump(stream, lines: queue.Queue, tag: str) -> None:
+    for line in iter(stream.readline, ""):
+        lines.put((tag, line.rstrip("\n")))
+    lines.put((tag, None))
+
+
+def _broken_interpreter(text: str) -> bool:
+    return any(s in text for s in ("ModuleNotFoundError", "No module named", "ImportError", "cannot import name"))
+
+
+def run_worker(vertices, faces, params: dict, progress=None, python: str | None = None,
+               use_cache: bool = True) -> WorkerResult:
+    """Offset a triangle mesh in the worker process.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, mm
+    faces : (m, 3) int
+    params : dict
+        ``OffsetParams`` fields (the worker validates them).
+    progress : callable, optional
+        ``progress(stage, fraction)``; called on every progress line and at least
+        every ``POLL_SECONDS`` (so a GUI stays responsive); raising from it kills
+        the worker and propagates.
+    python : str, optional
+        The interpreter; default ``find_worker_python()``.
+    use_cache : bool
+        Return a cached result of the same input and parameters.
+
+    Returns
+    -------
+    WorkerResult
+
+    Raises
+    ------
+    WorkerNotFoundError, WorkerError, Cancelled (or whatever ``progress`` raises)
+    """
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    key = job_key(vertices, faces, params)
+    if use_cache and cached(key) is not None:
+        return cached(key)
+    python = python or find_worker_python()[0]
+    folder = tempfile.mkdtemp(prefix="varoffset-")
+    try:
+        result = _run_in(folder, python, vertices, faces, params, progress)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    remember(key, result)
+    return result
+
+
+def _run_in(folder, python, vertices, faces, params, progress) -> WorkerResult:
+    global launches
+    part, output, report = (os.path.join(folder, n) for n in ("part.npz", "offset.npz", "report.json"))
+    np.savez(part, vertices=vertices, faces=faces)
+    job_path = os.path.join(folder, "job.json")
+    with open(job_path, "w", encoding="utf-8") as fh:
+        json.dump({"input": part, "params": params, "output": output, "report": report}, fh)
+    try:
+        process = subprocess.Popen([python, "-m", WORKER_MODULE, job_path], stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, cwd=folder,
+                                   env=worker_environment())
+    except OSError as exc:
+        raise WorkerNotFoundError(f"cannot start the varoffset worker Python {python!r} ({exc.strerror or exc}) — "
+                                  f"set a working interpreter ({SETUP_HINT})") from exc
+    launches += 1
+    lines: queue.Queue = queue.Queue()
+    for stream, tag in ((process.stdout, "out"), (process.stderr, "err")):
+        threading.Thread(target=_pump, args=(stream, lines, tag), daemon=True).start()
+    stage, fraction, open_streams = "input", 0.0, 2
+    warnings, errors, done = [], [], False
+    try:
+        while open_streams:
+            try:
+                tag, line = lines.get(timeout=POLL_SECONDS)
+            except queue.Empty:
+                tag, line = None, None
+            if tag is not None and line is None:
+                open_streams -= 1
+            elif tag == "err":
+                errors.append(line)
+            elif tag == "out":
+                word, _, rest = line.partition(" ")
+                if word == "varoffset-progress":
+                    name, _, value = rest.partition(" ")
+                    stage, fraction = name, float(value)
+                elif word == "varoffset-warning":
+                    warnings.append(rest)
+                elif word == "varoffset-done":
+                    done = True
+            if progress is not None:
+                progress(stage, fraction)
+        code = process.wait()
+    except BaseException:
+        process.kill()
+        process.wait()
+        raise
+    finally:
+        process.stdout.close()
+        process.stderr.close()
+    if code == 0 and done:
+        return _read_result(output, report, warnings)
+    last = next((e for e in reversed(errors) if e.strip()), "").strip()
+    message = last.split("error: ", 1)[1] if "error: " in last else last
+    if code == 2:
+        raise WorkerError(message, details="\n".join(errors))
+    if _broken_interpreter("\n".join(errors)):
+        raise WorkerNotFoundError(f"the worker Python {python!r} cannot run {WORKER_MODULE} ({message or 'no output'})"
+                                  f" — install varoffset into that environment: {python} -m pip install "
+                                  f"{module_folder()} ({SETUP_HINT})")
+    if code < 0:
+        raise WorkerError(f"the varoffset worker was killed by signal {-code} (out of memory?) — lower the "
+                          "resolution or raise the voxel size")
+    raise WorkerError(f"the varoffset worker failed (exit code {code}): {message or 'no message'} — please report it "
+                      "with the traceback shown in the report view", details="\n".join(errors))
+
+
+def _read_result(output, report, warnings) -> WorkerResult:
+    with np.load(output, allow_pickle=False) as data:
+        inner = ("inner_vertices" in data.files)
+        result = WorkerResult(
+            vertices=np.array(data["vertices"], dtype=np.float64), faces=np.array(data["faces"], dtype=np.int64),
+            inner_vertices=np.array(data["inner_vertices"], dtype=np.float64) if inner else None,
+            inner_faces=np.array(data["inner_faces"], dtype=np.int64) if inner else None,
+            report=None, warnings=list(warnings))
+    with open(report, encoding="utf-8") as fh:
+        return result._replace(report=json.load(fh))
+
+
