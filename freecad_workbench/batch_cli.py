@@ -21,6 +21,8 @@ import tempfile
 
 from varoffset_core.cli import add_offset_options, check_output_path, fail, params_from_args, run_with_errors
 
+from .parameters import DEFAULT_ANGULAR_DEFLECTION_DEG, DEFAULT_SOLID_MAX_FACES
+
 PROG = "varoffset-freecad"
 INPUT_SUFFIXES = (".fcstd", ".step", ".stp")
 ENV_FREECADCMD = "VAROFFSET_FREECADCMD"
@@ -55,9 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     t = parser.add_argument_group("tessellation and solid")
     t.add_argument("--linear-deflection", type=float, default=None, metavar="MM",
                    help="linear deflection of the tessellation (default: a tenth of the voxel size)")
-    t.add_argument("--angular-deflection", type=float, default=15.0, metavar="DEG",
+    t.add_argument("--angular-deflection", type=float, default=DEFAULT_ANGULAR_DEFLECTION_DEG, metavar="DEG",
                    help="angular deflection of the tessellation (default %(default)s degrees)")
-    t.add_argument("--solid-max-faces", type=int, default=100_000, metavar="N",
+    t.add_argument("--solid-max-faces", type=int, default=DEFAULT_SOLID_MAX_FACES, metavar="N",
                    help="build the offset solid only up to this many triangles (default %(default)s)")
     add_offset_options(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress lines")

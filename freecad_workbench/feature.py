@@ -18,6 +18,7 @@ from .parameters import EXTRA_OPTIONS, PARAMETERS, to_property
 PROXY_VERSION = 1
 ICON = os.path.join(os.path.dirname(os.path.abspath(__file__)), "resources", "varoffset.svg")
 
+OFFSET_COLOUR = (0.35, 0.6, 0.9)
 READ_ONLY, HIDDEN, OUTPUT = 1, 4, 8
 """FreeCAD property attributes (``App::PropertyType``)."""
 
@@ -196,6 +197,8 @@ def make_offset_feature(doc, sources, params: dict, extra: dict):
     _set_parameters(obj, params, extra)
     if FreeCAD.GuiUp:
         ViewProviderVariableOffset(obj.ViewObject)
+        obj.ViewObject.DisplayMode = "Shaded"
+        obj.ViewObject.ShapeColor = OFFSET_COLOUR
         obj.ViewObject.Transparency = 60
     return obj
 

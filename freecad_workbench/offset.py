@@ -123,15 +123,22 @@ def _resolve(doc, objects) -> list:
     return resolved
 
 
+GROUPING_TYPES = ("Part::Compound", "Part::Compound2")
+"""Objects that only group solids (a STEP import's compound): their children are offset, not they."""
+
+
 def default_sources(doc) -> list:
     """The solids a batch job offsets when none are named.
 
     Objects with solid geometry (``Part::Feature`` subtypes and closed
     ``Mesh::Feature``) that no other such object uses (a Pad inside a Body, a
-    Box inside a Cut are left out), and that are not offsets themselves.
+    Box inside a Cut are left out), that are not offsets themselves and that do
+    not merely group other solids (``GROUPING_TYPES``).
     """
     def solid(o):
-        if is_offset_feature(o) or not (o.isDerivedFrom("Part::Feature") or o.isDerivedFrom("Mesh::Feature")):
+        if is_offset_feature(o) or o.TypeId in GROUPING_TYPES:
+            return False
+        if not (o.isDerivedFrom("Part::Feature") or o.isDerivedFrom("Mesh::Feature")):
             return False
         try:
             source_geometry(o)

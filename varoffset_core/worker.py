@@ -96,7 +96,8 @@ def read_job(path: str) -> dict:
         raise InputError(f"job file {path!r} has unknown key(s) {', '.join(unknown)} — known: {', '.join(JOB_KEYS)}")
     for key in ("input", "output"):
         if not isinstance(job.get(key), str):
-            raise InputError(f"job file {path!r} needs {key!r} as a path string")
+            raise InputError(f"job file {path!r} needs {key!r} as a path string — add it (see python -m "
+                             "varoffset_core.worker --help)")
     suffix = os.path.splitext(job["output"])[1].lower()
     if suffix not in (NPZ_SUFFIX,) + MESH_SUFFIXES:
         raise InputError(f"job output {job['output']!r} has an unknown extension {suffix or '(none)'!r} — use "

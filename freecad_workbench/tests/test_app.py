@@ -192,7 +192,8 @@ class OffsetAssertions:
         self.assertFalse(mesh.hasNonManifolds())
         self.assertEqual(mesh.CountFacets, feature.Triangles)
         vertices, faces = mesh_arrays(mesh)
-        points = np.concatenate([surface_points(s.Shape) for s in sources])
+        points = np.concatenate([mesh_arrays(s.Mesh)[0] if s.isDerivedFrom("Mesh::Feature") else surface_points(s.Shape)
+                                 for s in sources])
         winding = winding_numbers(vertices, faces, points)
         self.assertGreater(winding.min(), 0.99, "a point of the source lies outside the offset mesh")
 
@@ -206,7 +207,7 @@ class OffsetAssertions:
         solid_vertices, solid_faces = solid_triangles(solid)
         self.assertGreater(winding_numbers(solid_vertices, solid_faces, points).min(), 0.99,
                            "a point of the source lies outside the offset solid")
-        centre = sources[0].Shape.Solids[0].CenterOfMass
+        centre = FreeCAD.Vector(*points.mean(axis=0)) if len(sources) == 1 else FreeCAD.Vector(*points[0])
         self.assertTrue(solid.isInside(centre, 1e-6, True))
         return feature, mesh_object
 
@@ -235,6 +236,28 @@ class TestPackage(unittest.TestCase):
             for p in PARAMETERS:
                 value = getattr(obj, p.prop)
                 self.assertEqual(getattr(value, "Value", value), to_property(p, p.default), p.prop)
+        finally:
+            FreeCAD.closeDocument(doc.Name)
+
+
+class TestDefaultSources(unittest.TestCase):
+    """What a batch job offsets when no objects are named."""
+
+    def test_top_level_solids_only(self):
+        doc = new_document("VarOffsetDefaults")
+        try:
+            make_box(doc, "Plain")
+            tool, stock = make_box(doc, "Tool", 5, 5, 5), make_box(doc, "Stock", x=60)
+            cut = doc.addObject("Part::Cut", "Cut")
+            cut.Base, cut.Tool = stock, tool
+            body, sketch, pad = make_pad(doc)
+            group = doc.addObject("Part::Compound", "Group")
+            group.Links = [make_box(doc, "InGroupA", x=120), make_box(doc, "InGroupB", x=180)]
+            line = doc.addObject("Part::Line", "Line")
+            doc.recompute()
+            self.assertEqual(sorted(o.Name for o in offset_module.default_sources(doc)),
+                             ["Body", "Cut", "InGroupA", "InGroupB", "Plain"])
+            self.assertIn(line, doc.Objects)
         finally:
             FreeCAD.closeDocument(doc.Name)
 
@@ -278,6 +301,37 @@ class TestBox(unittest.TestCase, OffsetAssertions):
         self.assertAlmostEqual(report["grid"]["voxel_size"], feature.GridVoxelSize.Value)
         self.assertEqual(feature.Resolution, BOX_OPTIONS["resolution"])
         self.assertEqual(feature.RadiusMap, BOX_OPTIONS["radius_map"])
+
+    def test_solid_skipped_above_solid_max_faces(self):
+        feature, mesh_object = self.offset()
+        doc = new_document("VarOffsetBoxMany")
+        launches = worker_client.launches
+        skipped, _ = freecad_workbench.offset_objects(doc, [make_box(doc)], progress=quiet, solid_max_faces=100,
+                                                      **BOX_OPTIONS)
+        self.assertEqual(worker_client.launches, launches)
+        self.assertTrue(skipped.Shape.isNull())
+        self.assertTrue(skipped.SolidStatus.startswith(f"not built: {feature.Triangles} triangles > SolidMaxFaces 100"),
+                        skipped.SolidStatus)
+        self.assertEqual(skipped.OffsetMesh.CountFacets, feature.OffsetMesh.CountFacets)
+        self.assertTrue(skipped.isValid())
+
+    def test_mesh_source_with_inner_offset(self):
+        mesh_box = self.doc.addObject("Mesh::Feature", "MeshBox")
+        mesh_box.Mesh = MeshPart.meshFromShape(Shape=self.box.Shape, LinearDeflection=0.01)
+        self.doc.recompute()
+        added = freecad_workbench.offset_objects(self.doc, [mesh_box], progress=quiet, inner_offset=1.0,
+                                                 **BOX_OPTIONS)
+        self.assertEqual([o.Name for o in added], ["MeshBox_VariableOffset", "MeshBox_VariableOffsetMesh",
+                                                   "MeshBox_InnerOffsetMesh"])
+        feature, _ = self.assert_offset(added[:2], [mesh_box])
+        self.assert_box_bounds(feature, 40.0)
+        inner = added[2].Mesh
+        self.assertTrue(inner.isSolid())
+        self.assertEqual(inner.CountFacets, feature.InnerMesh.CountFacets)
+        inner_vertices, _ = mesh_arrays(inner)
+        box_vertices, box_faces = mesh_arrays(mesh_box.Mesh)
+        self.assertGreater(winding_numbers(box_vertices, box_faces, inner_vertices).min(), 0.99,
+                           "the inner offset leaves the part")
 
     def test_undo_removes_everything_added(self):
         before = snapshot(self.doc)

@@ -1,0 +1,114 @@
+"""The workbench in the FreeCAD GUI: activate it, run its command on a selected solid, save a screenshot.
+
+Run under a virtual X server (Mesa; Qt's offscreen platform gives Coin3D no view)::
+
+    QTWEBENGINE_DISABLE_SANDBOX=1 FREECAD_USER_HOME=$(mktemp -d) \\
+        VAROFFSET_GUI_RESULT=gui.json VAROFFSET_GUI_SCREENSHOT=offset.png \\
+        xvfb-run -a -s '-screen 0 1280x1024x24' freecad freecad_workbench/tests/gui_check.py
+
+(``FREECAD_USER_HOME`` needs ``Mod/varoffset`` linked to the repository.) The
+outcome goes to ``$VAROFFSET_GUI_RESULT`` as JSON (a second run is cancelled
+from its progress dialog); FreeCAD is left with
+``os._exit`` (exit code 0 when every step passed), since it would otherwise
+stay open.
+"""
+
+import json
+import os
+import time
+import traceback
+
+import FreeCAD
+import FreeCADGui
+
+RESOLUTION = 64
+TARGET_FACES = 2000
+CANCEL_RESOLUTION = 160
+IMAGE_SIZE = (1200, 900)
+VIEW_ROTATION = (0.62, 0.15, 0.15, 0.755)
+"""Camera quaternion: mostly along the ribs (y), a little from above, so the slits between them show."""
+
+
+def _check(result: dict) -> None:
+    FreeCADGui.activateWorkbench("VarOffsetWorkbench")
+    result["workbench"] = FreeCADGui.activeWorkbench().__class__.__name__
+    from freecad_workbench import commands
+    from freecad_workbench.tests.test_app import make_rib_section
+
+    commands.MESSAGE_BOXES = False
+    result["commands"] = [c for c in commands.MENU if c in FreeCADGui.listCommands()]
+    doc = FreeCAD.newDocument("GuiCheck")
+    part, _gaps = make_rib_section(doc)
+    part.ViewObject.ShapeColor = (0.95, 0.55, 0.15)
+    FreeCADGui.Selection.clearSelection()
+    FreeCADGui.Selection.addSelection(part)
+    FreeCADGui.runCommand(commands.OFFSET_COMMAND)
+    panel = commands.OffsetCommand.panel
+    result["panel"] = panel is not None and FreeCADGui.Control.activeDialog()
+    panel.resolution.setValue(RESOLUTION)
+    panel.target_faces.setValue(TARGET_FACES)
+    panel.accept()
+    result["added"] = [[o.Name, o.TypeId] for o in panel.added]
+    result["valid"] = all(o.isValid() for o in panel.added)
+    result["solid"] = [o.SolidStatus for o in panel.added if hasattr(o, "SolidStatus")]
+    result["remembered_resolution"] = commands.last_values()["resolution"]
+    FreeCADGui.Selection.clearSelection()
+    view = FreeCADGui.ActiveDocument.ActiveView
+    view.viewAxonometric()
+    view.setCameraOrientation(VIEW_ROTATION)
+    view.fitAll()
+    FreeCADGui.updateGui()
+    path = os.environ.get("VAROFFSET_GUI_SCREENSHOT")
+    if path:
+        view.saveImage(path, IMAGE_SIZE[0], IMAGE_SIZE[1], "White")
+        result["screenshot"] = path
+    _check_cancel(result, doc, part)
+
+
+def _check_cancel(result: dict, doc, part) -> None:
+    """Press the progress dialog's Cancel during a run: nothing is added, the worker stops."""
+    from PySide import QtCore, QtGui
+
+    from freecad_workbench import commands
+    from freecad_workbench.tests.test_app import worker_processes
+
+    names = sorted(o.Name for o in doc.Objects)
+    pressed = []
+
+    def press_cancel():
+        dialogs = [w for w in QtGui.QApplication.topLevelWidgets()
+                   if isinstance(w, QtGui.QProgressDialog) and w.isVisible()]
+        if dialogs and "signed distance" in dialogs[0].labelText():
+            dialogs[0].cancel()
+            pressed.append(time.perf_counter())
+        else:
+            QtCore.QTimer.singleShot(50, press_cancel)
+
+    FreeCADGui.Selection.clearSelection()
+    FreeCADGui.Selection.addSelection(part)
+    FreeCADGui.runCommand(commands.OFFSET_COMMAND)
+    panel = commands.OffsetCommand.panel
+    panel.resolution.setValue(CANCEL_RESOLUTION)
+    QtCore.QTimer.singleShot(50, press_cancel)
+    panel.accept()
+    ended = time.perf_counter()
+    result["cancel_pressed"] = bool(pressed)
+    result["cancel_added"] = [o.Name for o in panel.added]
+    result["cancel_unchanged"] = sorted(o.Name for o in doc.Objects) == names
+    result["cancel_seconds"] = ended - pressed[0] if pressed else None
+    result["cancel_workers_left"] = worker_processes()
+
+
+def main() -> int:
+    result = {"ok": False}
+    try:
+        _check(result)
+        result["ok"] = True
+    except Exception:  # every failure goes into the result file, then FreeCAD exits
+        result["error"] = traceback.format_exc()
+    with open(os.environ.get("VAROFFSET_GUI_RESULT", "varoffset_gui.json"), "w", encoding="utf-8") as fh:
+        json.dump(result, fh, indent=1)
+    return 0 if result["ok"] else 1
+
+
+os._exit(main())

@@ -1,0 +1,259 @@
+"""The FreeCAD face, run in real FreeCAD as subprocesses: headless tests, the batch command, the GUI.
+
+Needs Debian's FreeCAD (``apt-get install freecad``: ``freecadcmd``) and for the
+GUI test ``xvfb-run`` (``apt-get install xvfb``); each part is skipped with the
+reason when its program is missing. FreeCAD gets a fresh user folder with this
+repository linked as ``Mod/varoffset`` (as a user installs it) and this Python
+as its worker.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import trimesh
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+FREECADCMD = os.environ.get("VAROFFSET_FREECADCMD") or shutil.which("freecadcmd")
+FREECAD_GUI = shutil.which("freecad")
+XVFB_RUN = shutil.which("xvfb-run")
+TIMEOUT_S = 600
+RADIUS = 3.0
+FAST = ["--resolution", "48", "--target-faces", "2000"]
+
+pytestmark = pytest.mark.skipif(FREECADCMD is None, reason="freecadcmd not found: install Debian's FreeCAD "
+                                "(apt-get install freecad) or set VAROFFSET_FREECADCMD to run the FreeCAD tests")
+
+
+def _app_test_classes() -> list:
+    with open(os.path.join(REPO, "freecad_workbench", "tests", "test_app.py"), encoding="utf-8") as fh:
+        tree = ast.parse(fh.read())
+    return [node.name for node in tree.body if isinstance(node, ast.ClassDef) and node.name.startswith("Test")]
+
+
+@pytest.fixture(scope="module")
+def freecad_env(tmp_path_factory):
+    """Environment of a FreeCAD with a fresh user folder, this repository as its Mod and this Python as worker."""
+    home = tmp_path_factory.mktemp("freecad-home")
+    (home / "Mod").mkdir()
+    (home / "Mod" / "varoffset").symlink_to(REPO, target_is_directory=True)
+    env = dict(os.environ, FREECAD_USER_HOME=str(home), VAROFFSET_PYTHON=sys.executable,
+               PYTHONPATH=REPO + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return env
+
+
+def run_freecad_script(env, folder, code: str) -> subprocess.CompletedProcess:
+    """Run ``code`` in freecadcmd (it must write its own outputs; freecadcmd scripts always exit 0)."""
+    script = folder / "script.py"
+    script.write_text(textwrap.dedent(code) + "\nimport sys\nsys.exit(0)\n")
+    return subprocess.run([FREECADCMD, str(script)], env=env, cwd=folder, capture_output=True, text=True,
+                          timeout=TIMEOUT_S)
+
+
+def _tail(done) -> str:
+    return "\n".join((done.stdout + done.stderr).splitlines()[-40:])
+
+
+@pytest.mark.parametrize("case", _app_test_classes())
+def test_inside_freecadcmd(freecad_env, tmp_path, case):
+    """freecad_workbench.tests.test_app, class by class, in real freecadcmd (worker in this Python)."""
+    done = subprocess.run([FREECADCMD, "-t", f"freecad_workbench.tests.test_app.{case}"], env=freecad_env,
+                          cwd=tmp_path, capture_output=True, text=True, timeout=TIMEOUT_S)
+    output = done.stdout + done.stderr
+    assert done.returncode == 0, _tail(done)
+    summary = [line for line in output.splitlines() if line.startswith(("OK", "FAILED"))]
+    assert summary and summary[-1] == "OK", f"{summary} (skipped tests count as failures here)\n{_tail(done)}"
+    assert "Ran 0 tests" not in output
+
+
+@pytest.fixture(scope="module")
+def mold_fcstd(freecad_env, tmp_path_factory):
+    """A document with a plate, a boss (two solids) and a sketch (not a solid), made by FreeCAD itself."""
+    folder = tmp_path_factory.mktemp("mold")
+    path = folder / "mold.FCStd"
+    done = run_freecad_script(freecad_env, folder, f"""
+        import FreeCAD, Part
+        doc = FreeCAD.newDocument("Mold")
+        plate = doc.addObject("Part::Box", "Plate")
+        plate.Length, plate.Width, plate.Height = 40, 30, 4
+        boss = doc.addObject("Part::Cylinder", "Boss")
+        boss.Radius, boss.Height = 5, 8
+        boss.Placement.Base = FreeCAD.Vector(70, 15, 0)
+        sketch = doc.addObject("Sketcher::SketchObject", "Sketch")
+        sketch.addGeometry(Part.LineSegment(FreeCAD.Vector(0, 0, 0), FreeCAD.Vector(10, 0, 0)), False)
+        doc.recompute()
+        doc.saveAs({str(path)!r})
+    """)
+    assert path.is_file(), _tail(done)
+    return path
+
+
+def run_batch(env, cwd, *args) -> subprocess.CompletedProcess:
+    """``varoffset-freecad ARGS`` as a user runs it (the console script is ``batch_cli:main``)."""
+    return subprocess.run([sys.executable, "-m", "freecad_workbench.batch_cli", *map(str, args)], env=env, cwd=cwd,
+                          capture_output=True, text=True, timeout=TIMEOUT_S)
+
+
+def read_document(env, folder, path) -> dict:
+    """Object facts of a saved document, read back in freecadcmd."""
+    facts = folder / "facts.json"
+    done = run_freecad_script(env, folder, f"""
+        import json, FreeCAD
+        doc = FreeCAD.openDocument({str(path)!r})
+        facts = {{}}
+        for o in doc.Objects:
+            row = {{"type": o.TypeId, "valid": o.isValid()}}
+            if hasattr(o, "SolidStatus"):
+                b = o.Shape.BoundBox
+                row.update(sources=[s.Name for s in o.Sources], solid_valid=o.Shape.isValid(),
+                           closed=o.Shape.isClosed(), voxel=o.GridVoxelSize.Value, radius_min=o.RadiusMin.Value,
+                           bounds=[b.XMin, b.YMin, b.ZMin, b.XMax, b.YMax, b.ZMax])
+            if o.TypeId.startswith("Mesh::"):
+                row.update(solid_mesh=o.Mesh.isSolid(), facets=o.Mesh.CountFacets)
+            facts[o.Name] = row
+        json.dump(facts, open({str(facts)!r}, "w"))
+    """)
+    assert facts.is_file(), _tail(done)
+    return json.loads(facts.read_text())
+
+
+def assert_part_inside_offset(stl_path, part_count: int = 1, min_clearance: float = 0.5 * RADIUS) -> tuple:
+    """The STL holds parts and offsets (mm); each part lies inside an offset, well clear of its surface.
+
+    Returns the parts and the offsets as lists of ``trimesh.Trimesh``.
+    """
+    bodies = trimesh.load(stl_path, force="mesh").split(only_watertight=False)
+    assert all(b.is_watertight for b in bodies)
+    container_of = {}
+    for i, body in enumerate(bodies):
+        for j, other in enumerate(bodies):
+            if i != j and other.contains(body.vertices).all():
+                container_of[i] = j
+    parts = [bodies[i] for i in container_of]
+    offsets = [b for i, b in enumerate(bodies) if i not in container_of]
+    assert len(parts) == part_count, f"{len(parts)} parts inside offsets among {len(bodies)} bodies"
+    for i, j in container_of.items():
+        clearance = trimesh.proximity.closest_point(bodies[j], bodies[i].vertices)[1]
+        assert clearance.min() > min_clearance
+    return parts, offsets
+
+
+def test_batch_on_fcstd(freecad_env, tmp_path, mold_fcstd):
+    before = hashlib.sha256(mold_fcstd.read_bytes()).hexdigest()
+    out, stl, step = tmp_path / "out.FCStd", tmp_path / "out.stl", tmp_path / "out.step"
+    done = run_batch(freecad_env, tmp_path, mold_fcstd, *FAST, "--radius-map", f"constant:{RADIUS}", "-o", out,
+                     "--stl", stl, "--step", step)
+    assert done.returncode == 0, done.stderr
+    assert "varoffset-freecad: Plate_VariableOffset:" in done.stderr
+    assert hashlib.sha256(mold_fcstd.read_bytes()).hexdigest() == before, "the input document was changed"
+    facts = read_document(freecad_env, tmp_path, out)
+    for source in ("Plate", "Boss"):
+        feature = facts[f"{source}_VariableOffset"]
+        assert feature["type"] == "Part::FeaturePython" and feature["valid"]
+        assert feature["sources"] == [source]
+        assert feature["solid_valid"] and feature["closed"]
+        assert feature["radius_min"] == pytest.approx(RADIUS)
+        mesh = facts[f"{source}_VariableOffsetMesh"]
+        assert mesh["type"] == "Mesh::FeaturePython" and mesh["solid_mesh"]
+    plate = facts["Plate_VariableOffset"]
+    expected = [-RADIUS, -RADIUS, -RADIUS, 40 + RADIUS, 30 + RADIUS, 4 + RADIUS]
+    np.testing.assert_allclose(plate["bounds"], expected, atol=plate["voxel"])
+    assert "Sketch_VariableOffset" not in facts, "the sketch (not a solid) was offset"
+    parts, offsets = assert_part_inside_offset(stl, part_count=2)
+    assert len(offsets) == 2
+    assert step.read_text(errors="replace").count("MANIFOLD_SOLID_BREP") == 4
+
+
+def test_batch_on_step_combined(freecad_env, tmp_path):
+    """Two cavities 8 mm apart, offset by 6 mm together: one offset, cut by a slit midway between them."""
+    from build123d import Box, Pos, export_step
+
+    radius, gap = 6.0, 8.0
+    step_in = tmp_path / "two_cavities.step"
+    export_step(Pos(10, 10, 3) * Box(20, 20, 6) + Pos(30 + gap, 10, 3) * Box(20, 20, 6), str(step_in))
+    stl, steel = tmp_path / "mold.stl", tmp_path / "steel.stl"
+    done = run_batch(freecad_env, tmp_path, step_in, "--combine", "--resolution", "64", "--target-faces", "2000",
+                     "--radius-map", f"constant:{radius}", "--stl", stl, "--steel", steel)
+    assert done.returncode == 0, done.stderr
+    summaries = [line for line in done.stderr.splitlines() if "_VariableOffset:" in line]
+    assert len(summaries) == 1, done.stderr
+    parts, offsets = assert_part_inside_offset(stl, part_count=2, min_clearance=0.5 * radius)
+    across = np.column_stack([np.linspace(20.0, 20.0 + gap, 33), np.full(33, 10.0), np.full(33, 3.0)])
+    inside = np.any([o.contains(across) for o in offsets], axis=0)
+    near_parts = (across[:, 0] <= 21.0) | (across[:, 0] >= 19.0 + gap)
+    assert inside[near_parts].all(), "the offset does not fill the gap next to the cavities"
+    assert not inside.all(), "no slit between the cavities: their offsets merge"
+    midway = across[~inside, 0]
+    assert abs(0.5 * (midway.min() + midway.max()) - (20.0 + gap / 2)) < 1.0
+    steel_mesh = trimesh.load(steel, force="mesh")
+    expected = sum(o.volume for o in offsets) - sum(p.volume for p in parts)
+    assert steel_mesh.volume == pytest.approx(expected, rel=1e-3)
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["missing.FCStd", "-o", "out.FCStd"], "input file 'missing.FCStd' does not exist"),
+    (["MOLD", "--objects", "Nope", "-o", "out.FCStd"], "no object named or labelled 'Nope'"),
+    (["MOLD", "--objects", "Sketch", "-o", "out.FCStd"], "is not a solid"),
+    (["MOLD"], "no output"),
+    (["MOLD", "--stl", "out.obj"], "--stl 'out.obj' has an unknown extension"),
+    (["MOLD", "-o", "out.FCStd", "--resolution", "4"], "--resolution must be at least 16"),
+    (["MOLD", "-o", "out.FCStd", "--scale", "1000"], "--scale is not available"),
+])
+def test_batch_user_errors_exit_2(freecad_env, tmp_path, mold_fcstd, args, expected):
+    args = [mold_fcstd if a == "MOLD" else a for a in args]
+    done = run_batch(freecad_env, tmp_path, *args)
+    assert done.returncode == 2, done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("varoffset-freecad: error: ") and expected in last, last
+    assert " — " in last
+    assert not (tmp_path / "out.FCStd").exists()
+
+
+def test_batch_without_freecadcmd_exits_2(freecad_env, tmp_path, mold_fcstd):
+    env = dict(freecad_env, VAROFFSET_FREECADCMD=str(tmp_path / "no-freecadcmd"))
+    done = run_batch(env, tmp_path, mold_fcstd, "-o", tmp_path / "out.FCStd")
+    assert done.returncode == 2
+    assert "VAROFFSET_FREECADCMD" in done.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.skipif(FREECAD_GUI is None or XVFB_RUN is None,
+                    reason="the GUI test needs freecad and xvfb-run (apt-get install freecad xvfb)")
+def test_gui_command_under_xvfb(freecad_env, tmp_path):
+    from PIL import Image
+
+    result, screenshot = tmp_path / "gui.json", tmp_path / "freecad_offset.png"
+    env = dict(freecad_env, QTWEBENGINE_DISABLE_SANDBOX="1", VAROFFSET_GUI_RESULT=str(result),
+               VAROFFSET_GUI_SCREENSHOT=str(screenshot))
+    done = subprocess.run([XVFB_RUN, "-a", "-s", "-screen 0 1280x1024x24", FREECAD_GUI,
+                           os.path.join(REPO, "freecad_workbench", "tests", "gui_check.py")],
+                          env=env, cwd=tmp_path, capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert result.is_file(), _tail(done)
+    outcome = json.loads(result.read_text())
+    assert outcome["ok"], outcome.get("error")
+    assert done.returncode == 0
+    assert outcome["workbench"] == "VarOffsetWorkbench"
+    assert outcome["commands"] == ["VarOffset_Offset", "VarOffset_ExportComsol", "VarOffset_WorkerPython"]
+    assert outcome["panel"]
+    assert outcome["added"] == [["Ribs_VariableOffset", "Part::FeaturePython"],
+                                ["Ribs_VariableOffsetMesh", "Mesh::FeaturePython"]]
+    assert outcome["valid"] and outcome["solid"][0].startswith("built")
+    assert outcome["remembered_resolution"] == 64
+    assert outcome["cancel_pressed"], "the progress dialog never showed"
+    assert outcome["cancel_added"] == [] and outcome["cancel_unchanged"], "a cancelled run changed the document"
+    assert outcome["cancel_seconds"] < 5.0, "the run went on after Cancel"
+    assert outcome["cancel_workers_left"] == [], "the cancelled worker still runs"
+    image = np.asarray(Image.open(screenshot).convert("RGB"), dtype=np.int64)
+    assert image.shape == (900, 1200, 3)
+    blue = (image[..., 2] > image[..., 0] + 40).mean()
+    orange = (image[..., 0] > image[..., 2] + 60).mean()
+    assert blue > 0.05, "the offset is not in the picture"
+    assert orange > 0.001, "the part is not in the picture"

@@ -1,0 +1,85 @@
+"""``python -m varoffset_core.worker JOB.json``: the file protocol the FreeCAD workbench speaks."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from varoffset_core.progress import STAGES
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RADIUS = 3.0
+
+
+def run_worker(job: dict, folder) -> subprocess.CompletedProcess:
+    path = os.path.join(folder, "job.json")
+    with open(path, "w") as fh:
+        json.dump(job, fh)
+    env = dict(os.environ, PYTHONPATH=REPO + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "varoffset_core.worker", path], capture_output=True, text=True,
+                          env=env, cwd=folder, timeout=300)
+
+
+@pytest.fixture
+def plate_npz(tmp_path):
+    plate = trimesh.creation.box((30.0, 20.0, 4.0))
+    path = tmp_path / "part.npz"
+    np.savez(path, vertices=plate.vertices, faces=plate.faces)
+    return plate, str(path)
+
+
+def test_worker_job_writes_offset_inner_offset_and_report(tmp_path, plate_npz):
+    plate, part = plate_npz
+    out, report = tmp_path / "offset.npz", tmp_path / "report.json"
+    done = run_worker({"input": part, "params": {"resolution": 48, "radius_map": f"constant:{RADIUS}",
+                                                 "inner_offset": 1.0},
+                       "output": str(out), "report": str(report)}, tmp_path)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    progress = [line.split() for line in lines if line.startswith("varoffset-progress ")]
+    assert progress, done.stdout
+    stages = [STAGES.index(stage) for _, stage, _ in progress]
+    assert stages == sorted(stages), "stages out of order"
+    fractions = np.array([float(f) for _, _, f in progress])
+    assert ((fractions >= 0) & (fractions <= 1)).all()
+    assert lines[-1] == f"varoffset-done {out}"
+    with np.load(out) as data:
+        offset = trimesh.Trimesh(data["vertices"], data["faces"], process=False)
+        inner = trimesh.Trimesh(data["inner_vertices"], data["inner_faces"], process=False)
+    assert offset.is_watertight and inner.is_watertight
+    assert offset.contains(plate.vertices * 0.999).all()
+    h = json.loads(report.read_text())["grid"]["voxel_size"]
+    np.testing.assert_allclose(offset.bounds, plate.bounds + [[-RADIUS] * 3, [RADIUS] * 3], atol=h)
+    assert plate.contains(inner.vertices).mean() > 0.99, "the inner offset is not inside the part"
+
+
+@pytest.mark.parametrize("job, expected", [
+    ({"input": "missing.npz", "output": "o.npz"}, "does not exist"),
+    ({"input": "part.npz", "output": "o.npz", "params": {"resolutoin": 48}}, "unknown parameter(s) resolutoin"),
+    ({"input": "part.npz", "output": "o.npz", "params": {"radius_map": "nonsense"}}, "nonsense"),
+    ({"input": "part.npz", "output": "o.xyz"}, "unknown extension '.xyz'"),
+    ({"input": "part.npz", "output": "o.npz", "colour": "red"}, "unknown key(s) colour"),
+    ({"output": "o.npz"}, "needs 'input'"),
+])
+def test_worker_bad_job_exits_2_with_one_line(tmp_path, plate_npz, job, expected):
+    _, part = plate_npz
+    job = {k: (part if v == "part.npz" else v) for k, v in job.items()}
+    done = run_worker(job, tmp_path)
+    assert done.returncode == 2, done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("varoffset-worker: error: ")
+    assert expected in last
+    assert " — " in last
+
+
+def test_worker_without_job_file_explains_itself(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "varoffset_core.worker"], capture_output=True, text=True,
+                          cwd=REPO, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1].startswith("varoffset-worker: error: expected one argument")
