@@ -62,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--solid-max-faces", type=int, default=DEFAULT_SOLID_MAX_FACES, metavar="N",
                    help="build the offset solid only up to this many triangles (default %(default)s)")
     add_offset_options(parser)
+    for action in parser._actions:
+        if action.dest == "scale":
+            action.help = argparse.SUPPRESS
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
 

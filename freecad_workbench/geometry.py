@@ -7,6 +7,7 @@ seen from outside.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -19,8 +20,12 @@ import Part
 from .errors import SelectionError
 from .parameters import AUTO_DEFLECTION_VOXELS, SEWING_TOLERANCE_VOXELS
 
-DEGENERATE_EPSILON_VOXELS = 1e-6
-"""Tolerance of ``Mesh.fixDegenerations``, in voxels: only triangles that are (nearly) lines or points go."""
+NEEDLE_EDGE_VOXELS = 1e-3
+"""Edges shorter than this many voxels are collapsed before the solid is built."""
+CAP_ANGLE_DEG = 179.9
+"""Triangles with an angle above this are caps (a vertex on the opposite edge): their long edge is swapped."""
+DEGENERATE_HEIGHT_VOXELS = 1e-6
+"""A triangle lower than this (twice its area over its longest edge, in voxels) is degenerate."""
 
 
 def _label(obj) -> str:
@@ -120,18 +125,59 @@ def tessellate(geometries, linear_deflection: float, angular_deflection_deg: flo
 
 
 def mesh_from_arrays(vertices, faces):
-    """A ``Mesh.Mesh`` of ``vertices`` (n, 3) mm and ``faces`` (m, 3)."""
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
-    return Mesh.Mesh(vertices[faces].reshape(-1, 3).tolist())
+    """A ``Mesh.Mesh`` of ``vertices`` (n, 3) mm and ``faces`` (m, 3), keeping the indices as they are.
+
+    (``Mesh.Mesh(list of corner points)`` matches corners by coordinates and
+    can split or merge vertices, which opens a closed mesh.)
+    """
+    points = list(itertools.starmap(FreeCAD.Vector, np.asarray(vertices, dtype=np.float64).tolist()))
+    facets = list(map(tuple, np.asarray(faces, dtype=np.int64).tolist()))
+    mesh = Mesh.Mesh()
+    mesh.addFacets((points, facets))
+    return mesh
+
+
+def degenerate_count(mesh, voxel_size: float) -> int:
+    """Triangles of ``mesh`` lower than ``DEGENERATE_HEIGHT_VOXELS`` voxels."""
+    vertices, faces = mesh_arrays(mesh)
+    corners = vertices[faces]
+    edges = np.roll(corners, -1, axis=1) - corners
+    longest = np.linalg.norm(edges, axis=2).max(axis=1)
+    double_area = np.linalg.norm(np.cross(edges[:, 0], edges[:, 1]), axis=1)
+    return int((double_area < DEGENERATE_HEIGHT_VOXELS * voxel_size * longest).sum())
+
+
+def repaired_mesh(vertices, faces, voxel_size: float):
+    """The mesh without needles and, where that helps, without caps; still closed.
+
+    Edges shorter than ``NEEDLE_EDGE_VOXELS`` voxels are collapsed
+    (``Mesh.removeNeedles``); then caps are swapped away (``Mesh.fixCaps``)
+    unless that leaves more degenerate triangles than before (on flat regions a
+    swap can make new ones).
+    """
+    mesh = mesh_from_arrays(vertices, faces)
+    mesh.removeNeedles(NEEDLE_EDGE_VOXELS * voxel_size)
+    before = degenerate_count(mesh, voxel_size)
+    if before:
+        swapped = mesh.copy()
+        swapped.fixCaps(math.radians(CAP_ANGLE_DEG), 0.0)
+        if swapped.isSolid() and degenerate_count(swapped, voxel_size) < before:
+            mesh = swapped
+    return mesh
 
 
 def solid_from_mesh(vertices, faces, voxel_size: float) -> tuple:
     """The offset solid of a closed triangle mesh.
 
-    Degenerate triangles are collapsed, the triangles become planar faces sewn
-    with a tolerance of ``SEWING_TOLERANCE_VOXELS`` voxels (far below a quarter of
-    the slit width, so slits stay open), and each closed shell becomes a solid.
+    Degenerate triangles go first (``repaired_mesh``): ``makeShapeFromMesh``
+    drops triangles with very short edges, which opens the shell, and turns
+    zero-area ones into self-intersecting wires. The triangles
+    become planar faces that share their edges (vertex tolerance
+    ``SEWING_TOLERANCE_VOXELS`` voxels, far below a quarter of the slit width,
+    so the slits stay open), the faces of each connected piece a shell, each shell
+    a solid, checked with ``isClosed()`` and ``isValid()``. No sewing: on offset
+    meshes, whose slit walls lie a voxel apart, ``BRepBuilderAPI_Sewing`` takes
+    many minutes at 100k triangles.
 
     Parameters
     ----------
@@ -145,24 +191,24 @@ def solid_from_mesh(vertices, faces, voxel_size: float) -> tuple:
     status : str
         What was built, or why nothing was.
     """
-    mesh = mesh_from_arrays(vertices, faces)
-    mesh.fixDegenerations(DEGENERATE_EPSILON_VOXELS * voxel_size)
-    mesh.removeDuplicatedFacets()
+    mesh = repaired_mesh(vertices, faces, voxel_size)
     if not mesh.isSolid():
-        return None, "not built: the offset mesh is not closed after collapsing degenerate triangles"
-    shape = Part.Shape()
-    shape.makeShapeFromMesh(mesh.Topology, SEWING_TOLERANCE_VOXELS * voxel_size, True)
-    solids = []
-    for shell in shape.Shells:
-        solid = Part.Solid(shell)
+        return None, "not built: the offset mesh is not closed after collapsing its shortest edges"
+    components = mesh.getSeparateComponents() if mesh.countComponents() > 1 else [mesh]
+    solids, dropped = [], 0
+    for component in components:
+        planar = Part.Shape()
+        planar.makeShapeFromMesh(component.Topology, SEWING_TOLERANCE_VOXELS * voxel_size, False)
+        dropped += component.CountFacets - len(planar.Faces)
+        solid = Part.Solid(Part.Shell(planar.Faces))
         if solid.Volume < 0:
             solid.reverse()
         solids.append(solid)
-    if not solids:
-        return None, "not built: sewing the triangles gave no shell"
-    result = solids[0] if len(solids) == 1 else Part.Compound(solids)
+    if dropped:
+        return None, f"not built: {dropped} degenerate triangle(s) could not become faces"
     if not all(s.isClosed() for s in solids):
-        return None, "not built: a sewn shell is open"
+        return None, "not built: a shell of the offset is open"
+    result = solids[0] if len(solids) == 1 else Part.Compound(solids)
     if not result.isValid():
-        return None, "not built: the sewn solid is not valid (Part: Check geometry tells more)"
+        return None, "not built: the solid is not valid (Part: Check geometry tells more)"
     return result, f"built: {len(solids)} solid(s), {len(result.Faces)} faces"

@@ -63,8 +63,8 @@ def apply_result(obj, key: str, result: worker_client.WorkerResult, solid_max_fa
     triangles = len(result.faces)
     if triangles > solid_max_faces:
         solid = None
-        status = (f"not built: {triangles} triangles > SolidMaxFaces {solid_max_faces} (about 50 s per 300k "
-                  "triangles) — use the mesh object, lower TargetFaces or raise SolidMaxFaces")
+        status = (f"not built: {triangles} triangles > SolidMaxFaces {solid_max_faces} (building takes about 1 s per "
+                  "1000 triangles) — use the mesh object, lower TargetFaces or raise SolidMaxFaces")
     else:
         solid, status = solid_from_mesh(result.vertices, result.faces, voxel_size)
     obj.Shape = solid if solid is not None else Part.Shape()

@@ -61,8 +61,9 @@ DEFAULT_ANGULAR_DEFLECTION_DEG = 15.0
 AUTO_DEFLECTION_VOXELS = 0.1
 """Automatic linear deflection: this fraction of the (smallest possible) voxel size."""
 
-DEFAULT_SOLID_MAX_FACES = 100_000
-"""Above this many triangles the offset solid is not built (makeShapeFromMesh takes over 50 s at 300k)."""
+DEFAULT_SOLID_MAX_FACES = 50_000
+"""Above this many triangles the offset solid is not built: building and checking it takes about
+1 s per 1000 triangles (5 s at 7,800, 88 s at 110k on a 2-core machine)."""
 
 SEWING_TOLERANCE_VOXELS = 0.05
 """Sewing tolerance of the offset solid, in voxels: far below a quarter of the slit width (about a voxel)."""
@@ -73,7 +74,7 @@ EXTRA_OPTIONS = {
     "angular_deflection": ("AngularDeflection", "App::PropertyAngle", TESSELLATION,
                            DEFAULT_ANGULAR_DEFLECTION_DEG, "Angular deflection of the source tessellation"),
     "solid_max_faces": ("SolidMaxFaces", "App::PropertyInteger", "Solid", DEFAULT_SOLID_MAX_FACES,
-                        "Build the offset solid only up to this many triangles (about 50 s per 300k)"),
+                        "Build the offset solid only up to this many triangles (about 1 s per 1000)"),
 }
 """Workbench options beside the core's: keyword -> (property, type, group, default, tooltip).
 ``linear_deflection`` in mm (None: automatic), ``angular_deflection`` in degrees."""

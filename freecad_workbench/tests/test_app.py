@@ -240,6 +240,30 @@ class TestPackage(unittest.TestCase):
             FreeCAD.closeDocument(doc.Name)
 
 
+class TestSolidFromMesh(unittest.TestCase):
+    """The offset solid of a closed mesh with a zero-area cap (as decimation can leave them)."""
+
+    def test_cap_is_swapped_and_the_solid_is_valid(self):
+        from freecad_workbench.geometry import degenerate_count, mesh_from_arrays, solid_from_mesh
+
+        box = Mesh.createBox(10.0, 10.0, 10.0)
+        vertices, faces = mesh_arrays(box)
+        a, b, c = faces[0]
+        middle = len(vertices)
+        vertices = np.vstack([vertices, 0.5 * (vertices[a] + vertices[b])])
+        faces = np.vstack([faces[1:], [[a, middle, c], [middle, b, c], [a, b, middle]]])
+        mesh = mesh_from_arrays(vertices, faces)
+        self.assertTrue(mesh.isSolid())
+        self.assertEqual(degenerate_count(mesh, 1.0), 1)
+        raw = Part.Shape()
+        raw.makeShapeFromMesh(mesh.Topology, 0.05, False)
+        self.assertFalse(Part.Solid(Part.Shell(raw.Faces)).isValid(), "the cap no longer breaks the solid")
+        solid, status = solid_from_mesh(vertices, faces, 1.0)
+        self.assertTrue(status.startswith("built"), status)
+        self.assertTrue(solid.isValid() and solid.isClosed())
+        self.assertAlmostEqual(solid.Volume, 1000.0, places=6)
+
+
 class TestDefaultSources(unittest.TestCase):
     """What a batch job offsets when no objects are named."""
 
