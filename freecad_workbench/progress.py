@@ -75,7 +75,7 @@ if FreeCAD.GuiUp:
 
         def __call__(self, stage: str, fraction: float) -> None:
             if self.dialog.wasCanceled():
-                raise Cancelled("cancelled by the user — nothing was added to the document")
+                raise Cancelled("cancelled by the user — the document keeps its previous state")
             self.dialog.setLabelText(f"Variable offset {self.title}: {STAGE_TEXT.get(stage, stage)}")
             self.dialog.setValue(int(round(self.STEPS * overall_fraction(stage, fraction))))
             QtGui.QApplication.processEvents()

@@ -191,8 +191,9 @@ def run_worker(vertices, faces, params: dict, progress=None, python: str | None 
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     key = job_key(vertices, faces, params)
-    if use_cache and cached(key) is not None:
-        return cached(key)
+    hit = cached(key) if use_cache else None
+    if hit is not None:
+        return hit
     python = python or find_worker_python()[0]
     folder = tempfile.mkdtemp(prefix="varoffset-")
     try:
