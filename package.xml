@@ -4,7 +4,7 @@
   <description>Variable offset computation space around injection-molded parts: an offset solid whose distance follows the local wall thickness, cut by thin slits along the outer medial axis, for cooling channel design and Comsol export.</description>
   <version>0.1.0</version>
   <date>2026-12-13</date>
-  <maintainer email="varoffset@example.org">varoffset developers</maintainer>
+  <maintainer email="maintainers@users.noreply.varoffset.example">varoffset maintainers</maintainer>
   <license>MIT</license>
   <icon>freecad_workbench/resources/varoffset.svg</icon>
   <freecadmin>0.20.0</freecadmin>
