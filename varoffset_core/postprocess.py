@@ -1,9 +1,9 @@
 """Post-processing of the marching cubes mesh (paper Section 5.4) and the final checks.
 
 1. Shells that hold no part (steel severed by the slits) are dropped and counted.
-2. Quadric decimation to the target face count (``decimation.py``), with 60%
+2. Quadric decimation to the target face count (``decimation.py``), with 75%
    of ``max_error`` as its bound.
-3. Laplacian smoothing, each vertex kept within 40% of ``max_error`` of where
+3. Laplacian smoothing, each vertex kept within 25% of ``max_error`` of where
    decimation left it; so the surface moves by less than ``max_error`` in all.
    Where smoothing makes faces cross (at the tight turn of a slit's end), it
    is undone on those faces and their neighbours.
@@ -25,8 +25,8 @@ from .mesh_checks import inside_fraction, self_intersecting_faces, shell_report
 from .progress import report
 from .winding_number import build_winding_tree, winding_numbers
 
-DECIMATION_SHARE = 0.6
-SMOOTHING_SHARE = 0.4
+DECIMATION_SHARE = 0.75
+SMOOTHING_SHARE = 0.25
 MAX_PROBES = 4000
 
 
