@@ -1,10 +1,12 @@
 """Run one command in a cold process under a time and memory limit, measured from outside.
 
 Wall time is taken around the process (start to reaped exit). Peak memory is the
-larger of (a) the summed resident set of the process and all its descendants,
-polled every ``poll_s``, and (b) the kernel's maximum resident set of the process
-(``wait4`` rusage). The memory limit is enforced on (a) by killing the process
-group; an address-space limit (``ulimit -v``) is not used because numba, LLVM and
+largest sum, over the polls every ``poll_s``, of the resident-set high-water marks
+(``VmHWM`` in ``/proc/PID/status``) of the process and all its live descendants,
+so a peak between two polls is not missed. The ``wait4`` maximum resident set is
+not used: a child spawned with ``vfork`` inherits the high-water mark of the
+parent that spawned it (a large test runner would be counted as the command).
+The memory limit is enforced on that sum by killing the process group; an address-space limit (``ulimit -v``) is not used because numba, LLVM and
 TBB reserve far more virtual memory than they touch.
 """
 
@@ -55,19 +57,28 @@ class Measurement:
     cpu_s: float = 0.0
 
 
+def _high_water_bytes(process: psutil.Process) -> int:
+    """Peak resident bytes of one process's current program (``VmHWM``), else its resident bytes now."""
+    try:
+        with open(f"/proc/{process.pid}/status", "rb") as status:
+            for line in status:
+                if line.startswith(b"VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return process.memory_info().rss
+    except psutil.Error:
+        return 0
+
+
 def _tree_rss(process: psutil.Process) -> int:
-    """Summed resident bytes of a process and its descendants (0 once it is gone)."""
+    """Summed peak resident bytes of a process and its live descendants (0 once it is gone)."""
     try:
         members = [process] + process.children(recursive=True)
     except psutil.Error:
         return 0
-    total = 0
-    for member in members:
-        try:
-            total += member.memory_info().rss
-        except psutil.Error:
-            pass
-    return total
+    return sum(_high_water_bytes(member) for member in members)
 
 
 def _kill_group(pid: int) -> None:
@@ -113,7 +124,6 @@ def run_limited(command, *, timeout_s: float, memory_limit_mb: float, cwd=None, 
             _, status, rusage = os.wait4(proc.pid, 0)
             exit_info["end"] = time.perf_counter()
             exit_info["status"] = status
-            exit_info["maxrss"] = rusage.ru_maxrss * 1024
             exit_info["cpu"] = rusage.ru_utime + rusage.ru_stime
         waiter = threading.Thread(target=reap, daemon=True)
         waiter.start()
@@ -135,7 +145,7 @@ def run_limited(command, *, timeout_s: float, memory_limit_mb: float, cwd=None, 
         _kill_group(proc.pid)  # descendants left behind by a finished process
         proc.returncode = os.waitstatus_to_exitcode(exit_info["status"])
         wall = exit_info["end"] - start
-        peak_mb = max(peak, exit_info["maxrss"]) / 2**20
+        peak_mb = peak / 2**20
         cpu = exit_info["cpu"]
         stderr_file.seek(0)
         last = _last_line(stderr_file.read())

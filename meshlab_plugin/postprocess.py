@@ -9,7 +9,10 @@ the work, so a MeshLab user recognises every step and gets the same checks:
    bound, so the result is measured instead, with
    ``compute_scalar_by_distance_from_another_mesh_per_vertex`` both ways
    (lengths as ``pymeshlab.PureValue`` in mm), and with
-   ``compute_selection_by_self_intersections_per_face``. Where a vertex is
+   ``compute_selection_by_self_intersections_per_face`` together with the
+   core's ``self_intersecting_faces`` (MeshLab's test passes over faces that
+   share a vertex, so a fan folded flat onto itself goes unseen by it and is
+   caught by the core's). Where a vertex is
    farther than the core's decimation share of ``max_error`` from the other
    surface or a face crosses another (slit walls lie half a voxel apart), the
    raw mesh around that spot is frozen and decimation is run again on the
@@ -18,7 +21,7 @@ the work, so a MeshLab user recognises every step and gets the same checks:
    iteration), each vertex then held within the core's smoothing share of
    ``max_error`` of where decimation left it, as the core's smoothing does, and
    put back around any face the smoothing made cross another (the crossing
-   faces selected by MeshLab and grown with ``apply_selection_dilatation``).
+   faces found as in 2 and grown by one ring of faces).
 4. The core's final checks (``check_offset_mesh``): one closed, outward shell
    per body, no self-intersections, the part inside.
 
@@ -31,6 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from varoffset_core.mesh_checks import self_intersecting_faces
 from varoffset_core.postprocess import DECIMATION_SHARE, SMOOTHING_SHARE, check_offset_mesh, drop_severed_shells
 from varoffset_core.progress import report
 
@@ -102,23 +106,26 @@ def _distance_to(scratch, measured_id: int, reference_id: int, cap: float) -> np
 
 
 def _crossing_faces(scratch) -> np.ndarray:
-    """Faces of the current layer that cross another face, (m,) bool."""
+    """Faces of the current layer that cross another face, by MeshLab's test or the core's, (m,) bool."""
     scratch.compute_selection_by_self_intersections_per_face()
-    crossing = scratch.current_mesh().face_selection_array().astype(bool)
+    mesh = scratch.current_mesh()
+    crossing = mesh.face_selection_array().astype(bool)
     scratch.set_selection_none()
-    return crossing
+    return crossing | self_intersecting_faces(mesh.vertex_matrix(), mesh.face_matrix())
 
 
 def _crossing_and_ring(vertices, faces):
     """Crossing faces, (m,) bool, and the vertices of those faces and of the faces around them, (n,) bool."""
     scratch = _mesh_set_with(vertices, faces, "smoothed")
-    scratch.compute_selection_by_self_intersections_per_face()
-    crossing = scratch.current_mesh().face_selection_array().astype(bool)
+    crossing = _crossing_faces(scratch)
     if not crossing.any():
         return crossing, np.zeros(len(vertices), bool)
-    scratch.apply_selection_dilatation()
-    scratch.compute_selection_transfer_face_to_vertex(inclusive=True)
-    return crossing, scratch.current_mesh().vertex_selection_array().astype(bool)
+    faces = np.asarray(faces)
+    touched = np.zeros(len(vertices), bool)
+    touched[faces[crossing]] = True
+    ring = np.zeros(len(vertices), bool)
+    ring[faces[touched[faces].any(axis=1)]] = True
+    return crossing, ring
 
 
 def decimate_with_meshlab(vertices, faces, target_faces: int, error_bound: float, voxel_size: float):

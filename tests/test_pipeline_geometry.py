@@ -107,7 +107,10 @@ def _offset_distance_error(name, resolution, true_thickness, step_x=None):
     h = result.grid.voxel_size
     r_max = PAPER.largest
     bvh = build_bvh(mesh.triangles)
-    dist, face, closest = closest_points(bvh, result.mesh.vertices)
+    # decimation leaves few vertices on flat stretches, so the surface is measured at seeded samples too
+    on_offset, _ = trimesh.sample.sample_surface(result.mesh, 20000, seed=0)
+    probes = np.vstack([result.mesh.vertices, on_offset])
+    dist, face, closest = closest_points(bvh, probes)
     far_from_features = distance_to_own_face_edges(mesh, closest, face) >= r_max
     if step_x is not None:
         far_from_features &= np.abs(closest[:, 0] - step_x) >= r_max
@@ -115,11 +118,11 @@ def _offset_distance_error(name, resolution, true_thickness, step_x=None):
     if len(slit):
         from scipy.spatial import cKDTree
 
-        far_from_slit = cKDTree(slit).query(result.mesh.vertices)[0] >= r_max
+        far_from_slit = cKDTree(slit).query(probes)[0] >= r_max
     else:
         far_from_slit = np.ones(len(dist), bool)
     sel = far_from_features & far_from_slit
-    assert sel.sum() > 50, f"too few vertices away from edges and slits ({sel.sum()})"
+    assert sel.sum() > 500, f"too few probes away from edges and slits ({sel.sum()})"
     expected = PAPER(true_thickness(closest[sel]))
     return float(np.median(np.abs(dist[sel] - expected))), h
 
