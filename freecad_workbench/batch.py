@@ -20,31 +20,21 @@ import traceback
 import FreeCAD
 
 from .errors import WorkbenchError
-from .progress import STAGE_TEXT
+from .progress import ConsoleProgress
 
 PROG = "varoffset-freecad"
 
 
-class StreamProgress:
+class StreamProgress(ConsoleProgress):
     """Progress as ``varoffset-freecad: TITLE: STAGE`` lines on standard error, one per stage."""
 
     def __init__(self, stream=None):
+        super().__init__()
         self.stream = stream if stream is not None else sys.stderr
-        self.title = ""
-        self.stage = None
 
-    def set_title(self, title: str) -> None:
-        self.title = title
-        self.stage = None
-
-    def __call__(self, stage: str, fraction: float) -> None:
-        if stage != self.stage:
-            self.stage = stage
-            self.stream.write(f"{PROG}: {self.title}: {STAGE_TEXT.get(stage, stage)}\n")
-            self.stream.flush()
-
-    def close(self) -> None:
-        """Nothing to close."""
+    def emit(self, text: str) -> None:
+        self.stream.write(f"{PROG}: {self.title}: {text}\n")
+        self.stream.flush()
 
 
 def open_input(path: str):

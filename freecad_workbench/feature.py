@@ -123,34 +123,6 @@ class OffsetMesh:
     __setstate__ = loads
 
 
-class ViewProviderVariableOffset:
-    """View of the offset feature: the icon; its mesh objects appear beneath it in the tree."""
-
-    def __init__(self, vobj):
-        vobj.Proxy = self
-
-    def attach(self, vobj):
-        self.Object = vobj.Object
-
-    def getIcon(self):
-        return ICON
-
-    def claimChildren(self):
-        obj = getattr(self, "Object", None)
-        if obj is None:
-            return []
-        return [o for o in obj.InList if getattr(o, "Offset", None) == obj and hasattr(o, "Surface")]
-
-    def dumps(self):
-        return None
-
-    def loads(self, state):
-        return None
-
-    __getstate__ = dumps
-    __setstate__ = loads
-
-
 class ViewProviderOffsetMesh:
     """View of the mesh objects: the icon."""
 
@@ -171,6 +143,16 @@ class ViewProviderOffsetMesh:
 
     __getstate__ = dumps
     __setstate__ = loads
+
+
+class ViewProviderVariableOffset(ViewProviderOffsetMesh):
+    """View of the offset feature: the icon; its mesh objects appear beneath it in the tree."""
+
+    def claimChildren(self):
+        obj = getattr(self, "Object", None)
+        if obj is None:
+            return []
+        return [o for o in obj.InList if getattr(o, "Offset", None) == obj and hasattr(o, "Surface")]
 
 
 def _set_parameters(obj, params: dict, extra: dict) -> None:

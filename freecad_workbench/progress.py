@@ -41,7 +41,11 @@ class ConsoleProgress:
     def __call__(self, stage: str, fraction: float) -> None:
         if stage != self.stage:
             self.stage = stage
-            FreeCAD.Console.PrintMessage(f"VarOffset {self.title}: {STAGE_TEXT.get(stage, stage)}\n")
+            self.emit(STAGE_TEXT.get(stage, stage))
+
+    def emit(self, text: str) -> None:
+        """Write one stage line."""
+        FreeCAD.Console.PrintMessage(f"VarOffset {self.title}: {text}\n")
 
     def close(self) -> None:
         """Nothing to close."""
