@@ -1,0 +1,275 @@
+"""``evaluate``: the inverse thermal optimisation of an offset, scored by Q.
+
+L-BFGS-B (scipy) over the patch temperatures with the exact gradient of the
+full Q by the discrete adjoint (one backward run per gradient, whatever the
+number of patches). The temperature term alone is a bounded linear
+least-squares problem (conduction is linear in the patch temperatures): its
+solution by ``scipy.optimize.lsq_linear`` on the superposed patch responses is
+the optional start and a cross-check.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+import time
+
+import numpy as np
+
+from ..errors import InputError
+from .grid import POLYMER, ThermalGrid, build_grid
+from .params import ThermalParams
+from .patches import make_patches
+from .quality import Samples, adjoint_sources, build_samples, quality
+from .solver import System, adjoint, assemble, forward, responses
+
+
+@dataclass
+class ThermalResult:
+    """What ``evaluate`` returns.
+
+    Attributes
+    ----------
+    Q, Q_temperature, Q_morphology : float
+        At the optimum.
+    patch_temperatures : (P,) float, °C
+    surface_points : (m1, 3) float, mm
+    surface_temperature : (m1,) float, °C
+        Part surface at t_c.
+    history : list of dict
+        Per iteration: ``Q``, ``Q_temperature``, ``Q_morphology``.
+    iterations : int
+    lsq : dict or None
+        The bounded least-squares optimum of the temperature term (``u``, ``Q_temperature``).
+    grid : ThermalGrid
+    state_tc : (n,) float
+        Active-cell temperatures at t_c, °C.
+    mean_state : (n,) float
+        Time-averaged temperatures over (0, t_c].
+    timings_s : dict
+    info : dict
+        Figures for the report.
+    """
+
+    Q: float
+    Q_temperature: float
+    Q_morphology: float
+    patch_temperatures: np.ndarray
+    surface_points: np.ndarray
+    surface_temperature: np.ndarray
+    history: list
+    iterations: int
+    lsq: dict | None
+    grid: ThermalGrid
+    state_tc: np.ndarray
+    mean_state: np.ndarray
+    timings_s: dict
+    info: dict = field(default_factory=dict)
+    problem: object = field(default=None, repr=False)
+
+    def field_on_grid(self, values=None) -> np.ndarray:
+        """Active-cell values (default: T at t_c) scattered onto the grid, NaN in void."""
+        values = self.state_tc if values is None else values
+        out = np.full(int(np.prod(self.grid.shape)), np.nan)
+        out[self.grid.active] = values
+        return out.reshape(self.grid.shape)
+
+
+class Problem:
+    """A grid, its patches, factorised system and evaluation surfaces: Q(u) and dQ/du.
+
+    Parameters
+    ----------
+    grid : ThermalGrid
+    part_mesh : trimesh.Trimesh
+    params : ThermalParams
+    initial : (n,) float or None
+        Initial active-cell temperatures, °C (default: melt in the part, mold in the steel).
+    """
+
+    def __init__(self, grid: ThermalGrid, part_mesh, params: ThermalParams, initial=None):
+        self.grid, self.params = grid, params
+        self.labels, self.P = make_patches(grid.boundary_centre, grid.boundary_normal, params.patches,
+                                           params.patch_normal_mm, params.seed)
+        self.system: System = assemble(grid, params, self.labels, self.P)
+        self.samples: Samples = build_samples(grid, part_mesh, self.system.k, params.inner_depth)
+        poly = grid.material_of_active() == POLYMER
+        if initial is None:
+            self.T0 = np.where(poly, params.melt_temp, params.mold_temp).astype(np.float64)
+        else:
+            self.T0 = np.asarray(initial, dtype=np.float64).reshape(-1)
+            if self.T0.size != grid.n:
+                raise InputError(f"the initial field has {self.T0.size} values, the grid {grid.n} active cells")
+        self.n_tc = params.steps
+        self.max_steps = int(np.ceil(params.steps * params.max_time_factor))
+        self.evaluations = 0
+
+    def run(self, u):
+        """Forward run and Q at patch temperatures u (°C)."""
+        self.evaluations += 1
+        fw = forward(self.system, self.T0, np.asarray(u, dtype=np.float64), self.n_tc, self.samples.inner,
+                     self.params.transition_temp, self.max_steps)
+        value = quality(self.samples.surface @ fw.T_tc, self.samples, fw.step_first, fw.values, self.params)
+        return fw, value
+
+    def value_and_gradient(self, u):
+        """Q and dQ/du (per °C) by the adjoint."""
+        fw, value = self.run(u)
+        src = adjoint_sources(value, self.samples, self.n_tc, fw.steps_run)
+        grad = adjoint(self.system, fw.steps_run, src)
+        return value, grad, fw
+
+    def least_squares(self):
+        """Bounded least-squares optimum of the temperature term (superposed patch responses)."""
+        from scipy.optimize import lsq_linear
+
+        base, R = responses(self.system, self.T0, self.n_tc, self.samples.surface, self.P)
+        s = np.sqrt(self.params.w_temperature * self.samples.surface_weight) / self.params.ejection_temp
+        A = s[:, None] * R
+        b = s * (self.params.ejection_temp - base)
+        lo, hi = self.params.bounds
+        res = lsq_linear(A, b, bounds=(lo, hi), method="bvls", lsmr_tol="auto")
+        return {"u": res.x, "Q_temperature": float(np.sum((A @ res.x - b) ** 2)), "base": base, "R": R}
+
+
+def optimise(problem: Problem, u0=None, max_iterations=None, callback=None):
+    """L-BFGS-B over the patch temperatures, in the scaled variable x = (u - lo)/(hi - lo).
+
+    Returns
+    -------
+    u : (P,) float, history : list of dict, iterations : int, message : str
+    """
+    from scipy.optimize import minimize
+
+    p = problem.params
+    lo, hi = p.bounds
+    span = hi - lo
+    u0 = np.full(problem.P, np.clip(p.mold_temp, lo, hi)) if u0 is None else np.clip(u0, lo, hi)
+    cache = {}
+    history = []
+
+    def fun(x):
+        key = x.tobytes()
+        if key not in cache:
+            value, grad, _ = problem.value_and_gradient(lo + span * x)
+            cache.clear()
+            cache[key] = (value, grad)
+        value, grad = cache[key]
+        return value.Q, grad * span
+
+    def record(x):
+        value, _ = cache.get(x.tobytes(), (None, None))
+        if value is None:
+            _, value = problem.run(lo + span * x)
+        history.append({"Q": value.Q, "Q_temperature": value.Q_temperature, "Q_morphology": value.Q_morphology})
+        if callback is not None:
+            callback(len(history), value)
+
+    x0 = (u0 - lo) / span
+    record_start = fun(x0)
+    v0 = cache[x0.tobytes()][0]
+    history.append({"Q": v0.Q, "Q_temperature": v0.Q_temperature, "Q_morphology": v0.Q_morphology})
+    iters = p.max_iterations if max_iterations is None else max_iterations
+    if iters == 0:
+        return u0, history, 0, "no iterations"
+    res = minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * problem.P, callback=record,
+                   options={"maxiter": iters, "ftol": 1e-10, "gtol": 1e-9, "maxcor": 20})
+    del record_start
+    return lo + span * res.x, history, int(res.nit), str(res.message)
+
+
+def _load_mesh(obj, what):
+    import trimesh
+
+    if isinstance(obj, trimesh.Trimesh):
+        return obj
+    from ..mesh_input import load_part_file
+
+    try:
+        mesh, _ = load_part_file(obj)
+    except FileNotFoundError:
+        raise InputError(f"{what} {obj!r} does not exist — check the path") from None
+    return mesh
+
+
+def evaluate(part, offset, params: ThermalParams | None = None, fields=None, initial=None,
+             callback=None) -> ThermalResult:
+    """Optimise the boundary temperatures of an offset and score the optimum by Q.
+
+    Parameters
+    ----------
+    part : str, os.PathLike or trimesh.Trimesh
+        The part, mm.
+    offset : OffsetResult, str, os.PathLike or trimesh.Trimesh
+        The offset solid (closed). An OffsetResult also gives its fields (the slit
+        is then taken from the offset run's grid).
+    params : ThermalParams, optional
+    fields : dict or str, optional
+        The offset run's fields (an NPZ from ``varoffset --fields``).
+    initial : (n_active,) float, optional
+        Initial temperatures of the active cells, °C.
+    callback : callable, optional
+        ``callback(iteration, QualityValue)``.
+
+    Returns
+    -------
+    ThermalResult
+
+    Raises
+    ------
+    InputError, ParameterError, MemoryBudgetError
+    """
+    started = time.perf_counter()
+    params = params or ThermalParams()
+    timings = {}
+    part_mesh = _load_mesh(part, "the part")
+    if hasattr(offset, "fields") and hasattr(offset, "mesh"):
+        fields = offset.fields if fields is None else fields
+        offset_mesh = offset.mesh
+    else:
+        offset_mesh = _load_mesh(offset, "the offset")
+    if isinstance(fields, (str, bytes)) or hasattr(fields, "__fspath__"):
+        try:
+            with np.load(fields) as data:
+                fields = {k: data[k] for k in data.files}
+        except FileNotFoundError:
+            raise InputError(f"the fields file {fields!r} does not exist — check --fields") from None
+    if not part_mesh.is_watertight:
+        raise InputError("the part mesh is not watertight — give a closed part")
+    if not offset_mesh.is_watertight:
+        raise InputError("the offset mesh is not watertight — give the closed offset solid from varoffset")
+    if fields is not None:
+        missing = [k for k in ("origin", "voxel_size", "part_sdf", "offset_field") if k not in fields]
+        if missing:
+            raise InputError(f"the fields lack {', '.join(missing)} — give the NPZ of varoffset --fields")
+    h = params.voxel_size
+    if h is None:
+        h = float(fields["voxel_size"]) if fields is not None else float(np.max(offset_mesh.extents)) / 128
+    grid = build_grid(part_mesh, offset_mesh, h, section=params.section, fields=fields, max_cells=params.max_cells)
+    timings["grid"] = time.perf_counter() - started
+    t = time.perf_counter()
+    problem = Problem(grid, part_mesh, params, initial=initial)
+    timings["assemble"] = time.perf_counter() - t
+    lsq = None
+    use_lsq = params.lsq_start if params.lsq_start is not None else grid.section is not None
+    t = time.perf_counter()
+    if use_lsq:
+        lsq = problem.least_squares()
+    timings["least_squares"] = time.perf_counter() - t
+    t = time.perf_counter()
+    u, history, iterations, message = optimise(problem, None if lsq is None else lsq["u"], callback=callback)
+    timings["optimise"] = time.perf_counter() - t
+    fw, value = problem.run(u)
+    timings["total"] = time.perf_counter() - started
+    info = {"message": message, "evaluations": problem.evaluations, "cells": grid.n,
+            "polymer_cells": int((grid.material_of_active() == POLYMER).sum()),
+            "boundary_faces": int(grid.boundary_cell.size), "cut_faces": grid.cut_faces,
+            "surface_faces": int(problem.samples.surface_points.shape[0]),
+            "inner_points": int(problem.samples.inner_points.shape[0]), "uncrossed": value.uncrossed,
+            "steps_run": fw.steps_run, "dt_s": params.dt, "Q_rate": value.Q_rate, "Q_time": value.Q_time,
+            "mean_crossing_time_s": float(np.nanmean(value.crossing_time)) if np.isfinite(value.crossing_time).any() else None}
+    return ThermalResult(Q=value.Q, Q_temperature=value.Q_temperature, Q_morphology=value.Q_morphology,
+                         patch_temperatures=u, surface_points=problem.samples.surface_points,
+                         surface_temperature=problem.samples.surface @ fw.T_tc, history=history,
+                         iterations=iterations, lsq=None if lsq is None else
+                         {"u": lsq["u"], "Q_temperature": lsq["Q_temperature"]}, grid=grid, state_tc=fw.T_tc,
+                         mean_state=fw.mean_T, timings_s=timings, info=info, problem=problem)

@@ -1,0 +1,182 @@
+"""Materials and process parameters of the thermal evaluation.
+
+Geometry is in millimetres, temperatures in °C, times in seconds; the physics
+(conductivity, density, heat capacity) is SI and the solver converts mm to m.
+
+Simplifications (stated on purpose): the material properties are constant in
+temperature and the polymer's latent heat of solidification is not modelled,
+so conduction is linear in the boundary temperatures. The polymer/steel
+contact is perfect (no contact resistance).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+import math
+
+from ..errors import ParameterError
+
+
+@dataclass(frozen=True)
+class Material:
+    """A solid with constant properties.
+
+    Attributes
+    ----------
+    k : float
+        Thermal conductivity, W/(m·K).
+    rho : float
+        Density, kg/m³.
+    c : float
+        Specific heat capacity, J/(kg·K).
+    """
+
+    k: float
+    rho: float
+    c: float
+
+    @property
+    def rho_c(self) -> float:
+        """Volumetric heat capacity, J/(m³·K)."""
+        return self.rho * self.c
+
+
+POLYPROPYLENE = Material(k=0.2, rho=900.0, c=2000.0)
+TOOL_STEEL = Material(k=25.0, rho=7800.0, c=460.0)
+
+
+@dataclass(frozen=True)
+class ThermalParams:
+    """Parameters of ``evaluate``.
+
+    Attributes
+    ----------
+    polymer, steel : Material
+    cooling_time : float
+        t_c, s (default 10).
+    ejection_temp, transition_temp, melt_temp, mold_temp : float
+        T_ejec (90), T_t (120), melt (230) and initial mold (50) temperatures, °C.
+    steps : int
+        Implicit Euler steps over t_c (default 200: dt = t_c / 200).
+    max_time_factor : float
+        Simulate on after t_c (same boundary temperatures) until every point of
+        A_tot,2 has crossed T_t, but at most ``max_time_factor * t_c``.
+    patches : int
+        Number of boundary patches (design variables).
+    bounds : (float, float)
+        Bounds of the patch temperatures, °C (default 10–120).
+    voxel_size : float or None
+        Thermal cell size, mm; None: the offset run's voxel when fields are
+        given, else 1/128 of the offset's largest extent.
+    section : (int, float) or None
+        (axis, value): a 2D run on the plane ``x[axis] = value``.
+    inner_depth : float
+        Depth of A_tot,2 as a fraction of the local wall thickness (0.25).
+    w_temperature, w_morphology : float
+        The weights w_i and w_j (1).
+    max_iterations : int
+        L-BFGS-B iterations.
+    lsq_start : bool or None
+        Start from the bounded least-squares optimum of the temperature term;
+        None: only in 2D (it costs one solve per patch per step).
+    patch_normal_mm : float
+        Weight of the boundary normals in the patch clustering, mm (faces on
+        the two walls of a slit fall into different patches).
+    max_cells : int
+        Refuse thermal grids with more active cells than this.
+    seed : int
+        Seed of the patch clustering.
+    """
+
+    polymer: Material = POLYPROPYLENE
+    steel: Material = TOOL_STEEL
+    cooling_time: float = 10.0
+    ejection_temp: float = 90.0
+    transition_temp: float = 120.0
+    melt_temp: float = 230.0
+    mold_temp: float = 50.0
+    steps: int = 200
+    max_time_factor: float = 10.0
+    patches: int = 100
+    bounds: tuple = (10.0, 120.0)
+    voxel_size: float | None = None
+    section: tuple | None = None
+    inner_depth: float = 0.25
+    w_temperature: float = 1.0
+    w_morphology: float = 1.0
+    max_iterations: int = 50
+    lsq_start: bool | None = None
+    patch_normal_mm: float = 5.0
+    max_cells: int = 3_000_000
+    seed: int = 0
+
+    def __post_init__(self):
+        self.validate()
+
+    @property
+    def dt(self) -> float:
+        """Time step, s."""
+        return self.cooling_time / self.steps
+
+    def validate(self) -> None:
+        """Raise ParameterError naming the option when a value is out of its meaning."""
+        def positive(name, value):
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                    and value > 0):
+                raise ParameterError(f"--{name.replace('_', '-')} must be a positive number, got {value!r}")
+
+        for m, what in ((self.polymer, "polymer"), (self.steel, "steel")):
+            for name in ("k", "rho", "c"):
+                positive(f"{what}-{name}", getattr(m, name))
+        positive("cooling_time", self.cooling_time)
+        positive("max_time_factor", self.max_time_factor)
+        if self.max_time_factor < 1:
+            raise ParameterError(f"max_time_factor must be >= 1, got {self.max_time_factor}")
+        if not (isinstance(self.steps, int) and self.steps >= 2):
+            raise ParameterError(f"steps must be an integer >= 2, got {self.steps!r}")
+        if not (isinstance(self.patches, int) and self.patches >= 1):
+            raise ParameterError(f"--patches must be a positive integer, got {self.patches!r}")
+        if self.voxel_size is not None:
+            positive("voxel_size", self.voxel_size)
+        for name in ("ejection_temp", "transition_temp", "melt_temp", "mold_temp"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ParameterError(f"--{name.replace('_', '-')} must be a number, got {v!r}")
+        if self.ejection_temp <= 0:
+            raise ParameterError(f"--ejection-temp must be above 0 °C (Q divides by it), got {self.ejection_temp}")
+        if not self.ejection_temp < self.transition_temp < self.melt_temp:
+            raise ParameterError(
+                f"temperatures out of order: need ejection ({self.ejection_temp}) < transition "
+                f"({self.transition_temp}) < melt ({self.melt_temp}) °C — check --ejection-temp, "
+                "--transition-temp and --melt-temp")
+        if not self.mold_temp < self.transition_temp:
+            raise ParameterError(f"temperatures out of order: --mold-temp {self.mold_temp} °C must be below the "
+                                 f"transition temperature {self.transition_temp} °C")
+        lo, hi = self.bounds
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ParameterError(f"patch temperature bounds must be finite with low < high, got {self.bounds}")
+        if not lo < self.transition_temp:
+            raise ParameterError(f"the lowest patch temperature {lo} °C must be below the transition temperature "
+                                 f"{self.transition_temp} °C, or the part never solidifies")
+        if not 0 < self.inner_depth < 0.5:
+            raise ParameterError(f"inner_depth must lie in (0, 0.5) of the wall thickness, got {self.inner_depth}")
+        if self.section is not None:
+            axis, value = self.section
+            if axis not in (0, 1, 2) or not math.isfinite(value):
+                raise ParameterError(f"--section needs AXIS=VALUE with AXIS x, y or z, got {self.section!r}")
+        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
+            raise ParameterError(f"max_iterations must be an integer >= 0, got {self.max_iterations!r}")
+
+    def as_dict(self) -> dict:
+        """JSON-ready values."""
+        return asdict(self)
+
+
+def parse_section(text: str) -> tuple:
+    """``'y=0'`` -> ``(1, 0.0)``."""
+    try:
+        name, value = text.split("=")
+        axis = "xyz".index(name.strip().lower())
+        return axis, float(value)
+    except (ValueError, AttributeError):
+        raise ParameterError(f"--section must be AXIS=VALUE with AXIS x, y or z (e.g. y=0), got {text!r}") from None
