@@ -188,6 +188,8 @@ def _load_mesh(obj, what):
         mesh, _ = load_part_file(obj)
     except FileNotFoundError:
         raise InputError(f"{what} {obj!r} does not exist — check the path") from None
+    mesh = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)
+    mesh.merge_vertices()
     return mesh
 
 

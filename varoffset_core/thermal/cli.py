@@ -1,0 +1,150 @@
+"""``varoffset-thermal``: score an offset by the paper's quality function after inverse thermal optimisation."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+
+PROG = "varoffset-thermal"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="Inverse thermal optimisation on an offset solid: patch temperatures on the offset's outer "
+                    "boundary (both slit walls included) minimise the quality function Q of the paper's "
+                    "Equation (1). Lengths mm, temperatures °C, times s.")
+    p.add_argument("part", metavar="PART", help="the part mesh (STL, OBJ, PLY, OFF, 3MF or STEP)")
+    p.add_argument("offset", metavar="OFFSET", help="the offset solid from varoffset")
+    p.add_argument("--fields", metavar="FIELDS.npz", help="the offset run's fields (varoffset --fields): the slit "
+                   "is taken from its grid")
+    p.add_argument("--section", metavar="AXIS=VALUE", help="a 2D run on a cross-section, e.g. y=0")
+    p.add_argument("--voxel-size", type=float, metavar="MM", help="thermal cell size (default: the fields' voxel, "
+                   "else 1/128 of the offset's extent)")
+    p.add_argument("--cooling-time", type=float, default=10.0, metavar="S", help="t_c (default 10)")
+    p.add_argument("--steps", type=int, default=200, metavar="N", help="time steps over t_c (default 200)")
+    p.add_argument("--ejection-temp", type=float, default=90.0, metavar="C", help="T_ejec (default 90)")
+    p.add_argument("--transition-temp", type=float, default=120.0, metavar="C", help="T_t (default 120)")
+    p.add_argument("--melt-temp", type=float, default=230.0, metavar="C", help="initial part temperature (230)")
+    p.add_argument("--mold-temp", type=float, default=50.0, metavar="C", help="initial steel temperature (50)")
+    p.add_argument("--bounds", type=float, nargs=2, default=(10.0, 120.0), metavar=("LOW", "HIGH"),
+                   help="patch temperature bounds (default 10 120)")
+    p.add_argument("--patches", type=int, default=100, metavar="N", help="design patches (default 100)")
+    p.add_argument("--iterations", type=int, default=50, metavar="N", help="L-BFGS-B iterations (default 50)")
+    p.add_argument("--no-lsq-start", action="store_true", help="start from the mold temperature, not from the "
+                   "least-squares optimum of the temperature term")
+    p.add_argument("--lsq-start", action="store_true", help="least-squares start also in 3D")
+    p.add_argument("--max-cells", type=int, default=3_000_000, metavar="N", help="refuse larger grids")
+    p.add_argument("--report", metavar="thermal.json", help="write the figures as JSON")
+    p.add_argument("--plot", metavar="PREFIX", help="write PREFIX_history.png and PREFIX_section.png")
+    p.add_argument("--isosurface", type=float, metavar="FLUX", help="mean heat flux (W/m²) of the iso-surface")
+    p.add_argument("--isosurface-output", metavar="PATH", help="where to write it (.stl, .ply, .obj, .off)")
+    p.add_argument("--quiet", action="store_true")
+    return p
+
+
+def main(argv=None) -> int:
+    """Entry point of ``varoffset-thermal``."""
+    from ..cli import fail, run_with_errors
+    from ..errors import InputError, MemoryBudgetError
+
+    args = build_parser().parse_args(argv)
+
+    def die(msg):
+        fail(msg, prog=PROG)
+
+    for path, what in ((args.part, "PART"), (args.offset, "OFFSET"), (args.fields, "--fields")):
+        if path and not os.path.isfile(path):
+            die(f"{what} {path!r} does not exist — check the path")
+    if (args.isosurface is None) != (args.isosurface_output is None):
+        die("--isosurface and --isosurface-output go together — give both or neither")
+    for value, what in ((args.report, "--report"), (args.plot, "--plot"), (args.isosurface_output,
+                                                                           "--isosurface-output")):
+        if value and not os.path.isdir(os.path.dirname(os.path.abspath(value))):
+            die(f"{what} folder {os.path.dirname(os.path.abspath(value))!r} does not exist — create it first")
+    if args.isosurface_output and os.path.splitext(args.isosurface_output)[1].lower() not in (".stl", ".ply",
+                                                                                               ".obj", ".off"):
+        die(f"--isosurface-output {args.isosurface_output!r} needs .stl, .ply, .obj or .off")
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(f"{PROG}: warning: {message}\n")
+
+    warnings.showwarning = show
+
+    def job():
+        from ..memory import peak_memory_mb
+        from .optimize import evaluate
+        from .params import ThermalParams, parse_section
+
+        started = time.perf_counter()
+        section = parse_section(args.section) if args.section else None
+        lsq = False if args.no_lsq_start else (True if args.lsq_start else None)
+        params = ThermalParams(cooling_time=args.cooling_time, steps=args.steps, ejection_temp=args.ejection_temp,
+                               transition_temp=args.transition_temp, melt_temp=args.melt_temp,
+                               mold_temp=args.mold_temp, bounds=tuple(args.bounds), patches=args.patches,
+                               voxel_size=args.voxel_size, section=section, max_iterations=args.iterations,
+                               lsq_start=lsq, max_cells=args.max_cells)
+
+        def progress(it, value):
+            if not args.quiet:
+                sys.stderr.write(f"{PROG}: iteration {it}: Q = {value.Q:.6f}\n")
+
+        try:
+            result = evaluate(args.part, args.offset, params, fields=args.fields, callback=progress)
+        except MemoryError:
+            raise MemoryBudgetError("the thermal grid does not fit in memory — raise --voxel-size or use "
+                                    "--section") from None
+        outputs = {}
+        if args.plot:
+            from .plots import plot_history, plot_section
+
+            outputs["plots"] = [plot_history(result, args.plot + "_history.png"),
+                                plot_section(result, args.plot + "_section.png")]
+        if args.isosurface is not None:
+            from .isosurface import flux_isosurface
+
+            mesh = flux_isosurface(result, args.isosurface)
+            mesh.export(args.isosurface_output)
+            outputs["isosurface"] = {"path": args.isosurface_output, "flux_W_m2": args.isosurface,
+                                     "triangles": int(len(mesh.faces))}
+        timings = {k: round(v, 3) for k, v in result.timings_s.items()}
+        timings["total"] = round(time.perf_counter() - started, 3)
+        g = result.grid
+        report = {
+            "Q": result.Q, "Q_temperature": result.Q_temperature, "Q_morphology": result.Q_morphology,
+            "iterations": result.iterations, "patches": int(result.problem.P),
+            "patch_temperatures": [round(float(v), 4) for v in result.patch_temperatures],
+            "history": result.history,
+            "lsq_Q_temperature": None if result.lsq is None else result.lsq["Q_temperature"],
+            "grid": {"shape": list(g.shape), "voxel_size": g.h, "lo": [float(v) for v in g.lo],
+                     "section": None if g.section is None else ["xyz"[g.section[0]], g.section[1]],
+                     **{k: v for k, v in result.info.items() if k in ("cells", "polymer_cells", "boundary_faces",
+                                                                    "cut_faces", "surface_faces",
+                                                                    "inner_points")}},
+            "simulation": {k: result.info[k] for k in ("steps_run", "dt_s", "uncrossed", "mean_crossing_time_s",
+                                                       "Q_rate", "Q_time", "evaluations", "message")},
+            "params": {k: v for k, v in params.as_dict().items() if k not in ("polymer", "steel")},
+            "materials": {"polymer": params.polymer.__dict__, "steel": params.steel.__dict__},
+            "timings_s": timings, "peak_memory_mb": round(peak_memory_mb(), 1), "outputs": outputs,
+        }
+        if args.report:
+            with open(args.report, "w") as fh:
+                json.dump(report, fh, indent=2, default=float)
+        if not args.quiet:
+            sys.stderr.write(f"{PROG}: Q = {result.Q:.6f} (temperature {result.Q_temperature:.6f}, morphology "
+                             f"{result.Q_morphology:.6f}), {result.iterations} iterations, {result.problem.P} "
+                             f"patches, {g.n} cells, {timings['total']:.1f} s\n")
+        return 0
+
+    try:
+        return run_with_errors(job, prog=PROG)
+    except InputError as exc:  # pragma: no cover - run_with_errors handles VarOffsetError
+        die(str(exc))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
