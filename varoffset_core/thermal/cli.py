@@ -95,7 +95,9 @@ def main(argv=None) -> int:
 
         try:
             result = evaluate(args.part, args.offset, params, fields=args.fields, callback=progress)
-        except MemoryError:
+        except MemoryError as exc:
+            if isinstance(exc, MemoryBudgetError):
+                raise
             raise MemoryBudgetError("the thermal grid does not fit in memory — raise --voxel-size or use "
                                     "--section") from None
         outputs = {}

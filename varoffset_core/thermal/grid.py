@@ -184,6 +184,14 @@ def build_grid(part_mesh, offset_mesh, h: float, section=None, fields=None, max_
         raise MemoryBudgetError(f"the thermal grid would have {total:,} cells ({' x '.join(map(str, shape))}) at "
                                 f"{h} mm, above the budget of {max_cells:,} active cells — raise --voxel-size or "
                                 "use --section")
+    from ..memory import available_memory_bytes
+
+    # centres, materials and face arrays of the whole box (about 120 bytes a cell) before the factor
+    need = 120 * total
+    if need > 0.8 * available_memory_bytes():
+        raise MemoryBudgetError(f"the thermal grid ({total:,} cells at {h} mm) would need about "
+                                f"{need / 2 ** 30:.1f} GiB, more than 80% of the available memory — raise "
+                                "--voxel-size or use --section")
     grid = ThermalGrid(lo=lo, h=float(h), shape=tuple(int(s) for s in shape), material=None, section=section,
                        active=None, interior=None, interior_axis=None, boundary_cell=None, boundary_centre=None,
                        boundary_normal=None, cut_faces=0, exposed_polymer=0)

@@ -1,0 +1,231 @@
+"""Thermal evaluation (issue 6): solver against theory, adjoint against finite differences,
+the least-squares cross-check, the slit surviving a coarse thermal grid, Q by hand, and the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from varoffset_core import OffsetParams, compute_offset
+from varoffset_core.thermal import Material, ThermalParams, evaluate
+from varoffset_core.thermal.cli import main as thermal_main
+from varoffset_core.thermal.grid import POLYMER, STEEL, ThermalGrid, build_grid
+from varoffset_core.thermal.optimize import Problem, optimise
+from varoffset_core.thermal.quality import Samples, crossing_terms, quality
+from varoffset_core.thermal.solver import assemble
+
+from .fixtures import rib_section
+
+
+@pytest.fixture(scope="module")
+def rib_offset():
+    part, info = rib_section()
+    result = compute_offset(part, OffsetParams(voxel_size=1.0, radius_map="constant:5", medial_axis=True))
+    return part, info, result
+
+
+def slab_grid(n: int, h: float) -> ThermalGrid:
+    """A 1D column of n polymer cells, h mm, with design-boundary faces at both ends."""
+    interior = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
+    return ThermalGrid(lo=np.zeros(3), h=h, shape=(n, 1, 1), material=np.full((n, 1, 1), POLYMER, np.uint8),
+                       section=None, active=np.arange(n), interior=interior, interior_axis=np.zeros(n - 1, np.int64),
+                       boundary_cell=np.array([0, n - 1]),
+                       boundary_centre=np.array([[0.0, 0, 0], [n * h, 0, 0]]),
+                       boundary_normal=np.array([[-1.0, 0, 0], [1.0, 0, 0]]), cut_faces=0, exposed_polymer=0)
+
+
+def test_slab_matches_series_solution():
+    # 2 mm polypropylene slab, 230 °C, surfaces held at 50 °C; 40 cells (0.05 mm), dt = t_c / 1000
+    L, n, T0, Ts = 2.0, 40, 230.0, 50.0
+    params = ThermalParams(steps=1000, patches=1)
+    grid = slab_grid(n, L / n)
+    system = assemble(grid, params, np.zeros(2, np.int64), 1)
+    alpha = params.polymer.k / params.polymer.rho_c
+    x = (np.arange(n) + 0.5) * (L / n) * 1e-3
+    Lm = L * 1e-3
+    T = np.full(n, T0)
+    Bu = system.B @ np.array([Ts])
+    worst = 0.0
+    for step in range(1, params.steps + 1):
+        T = system.step(T, Bu)
+        t = step * params.dt
+        if t < 0.05 * params.cooling_time - 1e-12:
+            continue
+        m = np.arange(1, 400, 2)[:, None]
+        exact = Ts + (T0 - Ts) * np.sum(4 / (m * np.pi) * np.sin(m * np.pi * x / Lm)
+                                        * np.exp(-alpha * (m * np.pi / Lm) ** 2 * t), axis=0)
+        worst = max(worst, np.max(np.abs(T - exact)) / (T0 - Ts))
+    assert worst <= 0.01, f"max error {100 * worst:.3f}% of T0 - Ts"
+
+
+def small_problem(rib_offset, **kw):
+    part, info, result = rib_offset
+    params = ThermalParams(section=(1, 0.0), voxel_size=1.0, patches=8, steps=50, **kw)
+    grid = build_grid(part, result.mesh, 1.0, section=(1, 0.0), fields=result.fields)
+    return Problem(grid, part, params)
+
+
+def test_adjoint_gradient_matches_central_differences(rib_offset):
+    problem = small_problem(rib_offset)
+    u = 40 + 30 * np.random.default_rng(1).random(problem.P)
+    value, grad, fw = problem.value_and_gradient(u)
+    assert value.Q_morphology > 0 and value.Q_temperature > 0 and value.uncrossed == 0
+    step = 1e-3  # °C
+    fd = np.array([(problem.run(u + step * e)[1].Q - problem.run(u - step * e)[1].Q) / (2 * step)
+                   for e in np.eye(problem.P)])
+    rel = np.max(np.abs(fd - grad)) / np.max(np.abs(grad))
+    assert rel < 1e-4, rel
+
+
+def test_temperature_term_optimum_matches_least_squares(rib_offset):
+    problem = small_problem(rib_offset, w_morphology=0.0, max_iterations=200)
+    lsq = problem.least_squares()
+    u, history, iterations, _ = optimise(problem)
+    q_lbfgs = history[-1]["Q_temperature"]
+    # the superposed responses reproduce a forward run
+    fw, value = problem.run(lsq["u"])
+    assert value.Q_temperature == pytest.approx(lsq["Q_temperature"], rel=1e-8)
+    assert q_lbfgs == pytest.approx(lsq["Q_temperature"], rel=1e-3)
+    assert q_lbfgs < history[0]["Q_temperature"]
+
+
+def test_subcell_slit_blocks_heat():
+    # two steel blocks with a 0.2 mm slit between them on a 1 mm grid; the part sits in the left block
+    left = trimesh.creation.box((10, 10, 10), trimesh.transformations.translation_matrix((-5.1, 0, 0)))
+    right = trimesh.creation.box((10, 10, 10), trimesh.transformations.translation_matrix((5.1, 0, 0)))
+    offset = trimesh.util.concatenate([left, right])
+    part = trimesh.creation.box((4, 4, 4), trimesh.transformations.translation_matrix((-5.1, 0, 0)))
+    grid = build_grid(part, offset, 1.0)
+    assert grid.cut_faces > 0
+    c = grid.centres()
+    a, b = grid.interior[:, 0], grid.interior[:, 1]
+    assert not np.any((c[a, 0] < 0) != (c[b, 0] < 0)), "a face conducts across the slit"
+    # physically: the right block starts at 50 °C and all patches are 50 °C: nothing reaches it
+    params = ThermalParams(patches=4, steps=50)
+    problem = Problem(grid, part, params)
+    right_cells = c[:, 0] > 0
+    T = problem.T0.copy()
+    T[~right_cells & (grid.material_of_active() == STEEL)] = 200.0
+    Bu = problem.system.B @ np.full(problem.P, 50.0)
+    for _ in range(50):
+        T = problem.system.step(T, Bu)
+    assert np.max(np.abs(T[right_cells] - 50.0)) < 1e-8
+    assert np.max(T[~right_cells]) > 100.0
+    # without the cut, heat would cross: the same blocks merged into one box do heat the right side
+    merged = trimesh.creation.box((20.2, 10, 10))
+    grid2 = build_grid(part, merged, 1.0)
+    assert grid2.cut_faces == 0
+
+
+def test_fields_slit_survives_coarser_thermal_cells(rib_offset):
+    part, info, result = rib_offset
+    # thermal cells of 1.4 offset voxels: the one-voxel slit is narrower than a cell
+    grid = build_grid(part, result.mesh, 1.4, section=(1, 0.0), fields=result.fields)
+    assert grid.cut_faces > 0
+    c = grid.centres()
+    a, b = grid.interior[:, 0], grid.interior[:, 1]
+    g = info["gap_centres"][0]
+    z = 0.5 * info["plate"] + info["height"] * 0.6 + info["plate"]
+    crossing = (np.minimum(c[a, 0], c[b, 0]) < g) & (np.maximum(c[a, 0], c[b, 0]) > g) & \
+        (np.abs(c[a, 2] - z) < 4) & (grid.interior_axis == 0)
+    assert not crossing.any(), "the slit in the first gap is bridged"
+
+
+def test_quality_by_hand():
+    params = ThermalParams(steps=10, cooling_time=1.0)  # dt 0.1 s, T_ej 90, T_t 120
+    samples = Samples(surface=None, surface_points=None, surface_weight=np.array([0.25, 0.75]), inner=None,
+                      inner_points=None, inner_weight=np.array([0.5, 0.5]))
+    surface_T = np.array([90.0, 99.0])
+    # linear cooling through T_t: point 0 at 2 K/step crossing at s = 0.5 of step 3, point 1 at 4 K/step
+    # crossing at s = 0.5 of step 5 (constant step rates: Ṫ = 20 and 40 K/s, t_t = 0.35 and 0.55 s)
+    values = np.array([[123.0, 121.0, 119.0, 117.0], [126.0, 122.0, 118.0, 114.0]])
+    v = quality(surface_T, samples, np.array([3, 5]), values, params)
+    QT = 0.75 * (9 / 90) ** 2
+    rbar, tbar = 30.0, 0.45
+    Qr = 0.5 * (10 / rbar) ** 2 * 2
+    Qt = 0.5 * (0.1 / tbar) ** 2 * 2
+    assert v.Q_temperature == pytest.approx(QT)
+    assert v.Q_rate == pytest.approx(Qr)
+    assert v.Q_time == pytest.approx(Qt)
+    assert v.Q == pytest.approx(QT + Qr + Qt)
+    # the crossing derivatives against differences
+    t, r, dt_dv, dr_dv = crossing_terms(values, np.array([3, 5]), 120.0, 0.1)
+    for k in range(4):
+        e = np.zeros_like(values)
+        e[:, k] = 1e-6
+        tp, rp, _, _ = crossing_terms(values + e, np.array([3, 5]), 120.0, 0.1)
+        tm, rm, _, _ = crossing_terms(values - e, np.array([3, 5]), 120.0, 0.1)
+        assert np.allclose((tp - tm) / 2e-6, dt_dv[:, k], atol=1e-6)
+        assert np.allclose((rp - rm) / 2e-6, dr_dv[:, k], atol=1e-4)
+
+
+@pytest.fixture(scope="module")
+def rib_files(rib_offset, tmp_path_factory):
+    part, info, result = rib_offset
+    d = tmp_path_factory.mktemp("thermal")
+    part.export(d / "part.stl")
+    result.mesh.export(d / "offset.stl")
+    np.savez(d / "fields.npz", **{k: np.asarray(v) for k, v in result.fields.items()})
+    return d
+
+
+def test_cli_report(rib_files, tmp_path):
+    d = rib_files
+    report = tmp_path / "thermal.json"
+    code = thermal_main([str(d / "part.stl"), str(d / "offset.stl"), "--fields", str(d / "fields.npz"),
+                         "--section", "y=0", "--patches", "10", "--iterations", "3", "--steps", "50",
+                         "--report", str(report), "--plot", str(tmp_path / "th"), "--quiet"])
+    assert code == 0
+    r = json.loads(report.read_text())
+    for key in ("Q", "Q_temperature", "Q_morphology", "iterations", "patches", "peak_memory_mb"):
+        assert key in r
+    assert r["grid"]["shape"][1] == 1 and r["timings_s"]["total"] > 0
+    assert r["Q"] == pytest.approx(r["Q_temperature"] + r["Q_morphology"])
+    assert r["history"][-1]["Q"] <= r["history"][0]["Q"]
+    assert (tmp_path / "th_history.png").stat().st_size > 1000
+    assert (tmp_path / "th_section.png").stat().st_size > 1000
+
+
+def test_cli_mesh_only_keeps_the_slit(rib_files, tmp_path):
+    # no fields: the slit is found from the offset mesh by segment tests
+    d = rib_files
+    report = tmp_path / "thermal.json"
+    assert thermal_main([str(d / "part.stl"), str(d / "offset.stl"), "--section", "y=0", "--voxel-size", "1",
+                         "--patches", "6", "--iterations", "1", "--steps", "40", "--report", str(report),
+                         "--quiet"]) == 0
+    assert json.loads(report.read_text())["grid"]["cut_faces"] > 0
+
+
+def _err(capsys):
+    err = capsys.readouterr().err.strip().splitlines()
+    return err
+
+
+def test_cli_bad_input(rib_files, tmp_path, capsys):
+    d = rib_files
+    small = trimesh.creation.box((4, 4, 4))
+    small.export(tmp_path / "small.stl")
+    with pytest.raises(SystemExit) as exc:
+        thermal_main([str(d / "part.stl"), str(tmp_path / "small.stl"), "--section", "y=0", "--quiet"])
+    assert exc.value.code == 2
+    lines = _err(capsys)
+    assert len(lines) == 1 and "does not contain the part" in lines[0]
+    with pytest.raises(SystemExit) as exc:
+        thermal_main([str(d / "part.stl"), str(d / "offset.stl"), "--ejection-temp", "150", "--quiet"])
+    assert exc.value.code == 2
+    assert "out of order" in _err(capsys)[0]
+    holed = trimesh.creation.box((80, 80, 80))
+    holed.update_faces(np.arange(len(holed.faces)) > 0)
+    holed.export(tmp_path / "holed.stl")
+    with pytest.raises(SystemExit) as exc:
+        thermal_main([str(d / "part.stl"), str(tmp_path / "holed.stl"), "--quiet"])
+    assert exc.value.code == 2
+    assert "not watertight" in _err(capsys)[0]
+    with pytest.raises(SystemExit) as exc:
+        thermal_main([str(d / "part.stl"), str(d / "offset.stl"), "--voxel-size", "0.05", "--max-cells", "100000",
+                      "--quiet"])
+    assert exc.value.code == 2
+    assert "budget" in _err(capsys)[0]
