@@ -54,9 +54,15 @@ class System:
     dt: float
 
     def step(self, T: np.ndarray, Bu: np.ndarray) -> np.ndarray:
-        """One implicit Euler step, (n,) or (n, m) states."""
-        rhs = self.capacity[:, None] * T + Bu if T.ndim == 2 else self.capacity * T + Bu
-        return self.lu.solve(rhs)
+        """One implicit Euler step, (n,) or (n, m) states (columns solved one by one: SuperLU's
+        multi-right-hand-side solve is slower here)."""
+        if T.ndim == 1:
+            return self.lu.solve(self.capacity * T + Bu)
+        rhs = self.capacity[:, None] * T + Bu
+        out = np.empty_like(rhs)
+        for c in range(rhs.shape[1]):
+            out[:, c] = self.lu.solve(np.ascontiguousarray(rhs[:, c]))
+        return out
 
 
 def assemble(grid: ThermalGrid, params, patch_of_face: np.ndarray, n_patches: int, boundary_k_factor=None) -> System:
@@ -88,7 +94,11 @@ def assemble(grid: ThermalGrid, params, patch_of_face: np.ndarray, n_patches: in
     cols = np.concatenate([np.arange(n), b, a])
     vals = np.concatenate([diag, -g, -g])
     A = sp.csc_matrix((vals, (rows, cols)), shape=(n, n))
-    lu = splu(A, permc_spec="MMD_AT_PLUS_A")
+    # fill-reducing orderings measured on this project's grids: MMD on AᵀA+A wins in 2D, COLAMD in 3D
+    if grid.dims == 2:
+        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    else:
+        lu = splu(A, permc_spec="COLAMD")
     B = sp.csr_matrix((gb, (grid.boundary_cell, patch_of_face)), shape=(n, n_patches))
     return System(n=n, capacity=capacity, lu=lu, B=B, k=k, dt=dt)
 
