@@ -53,7 +53,7 @@ def study_u(walls, offsets, cell, patches, core_voxel, out):
         part, _ = u_shape(float(wall))
         for off in offsets:
             t0 = time.perf_counter()
-            res = _offset(part, f"constant:{off}", False, core_voxel)
+            res = _offset(part, f"constant:{off}", False, min(core_voxel, wall / 2))
             t1 = time.perf_counter()
             params = ThermalParams(section=(1, 0.0), voxel_size=cell, patches=patches, w_morphology=0.0)
             grid = build_grid(part, res.mesh, cell, section=(1, 0.0))

@@ -229,3 +229,21 @@ def test_cli_bad_input(rib_files, tmp_path, capsys):
                       "--quiet"])
     assert exc.value.code == 2
     assert "budget" in _err(capsys)[0]
+
+
+def test_flux_isosurface(rib_offset):
+    from varoffset_core.errors import ParameterError
+    from varoffset_core.thermal.grid import STEEL as steel
+    from varoffset_core.thermal.isosurface import flux_isosurface, mean_heat_flux
+
+    part, info, result = rib_offset
+    r = evaluate(part, result, ThermalParams(section=(1, 0.0), voxel_size=1.0, patches=8, steps=40,
+                                             max_iterations=2))
+    flux = mean_heat_flux(r)
+    level = float(np.median(flux[r.grid.material_of_active() == steel]))
+    mesh = flux_isosurface(r, level)
+    assert len(mesh.faces) > 0
+    lo, hi = mesh.bounds
+    assert np.all(lo[[0, 2]] >= r.grid.lo[[0, 2]] - 1e-6)
+    with pytest.raises(ParameterError):
+        flux_isosurface(r, 10 * float(flux.max()))
