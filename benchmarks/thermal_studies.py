@@ -41,7 +41,7 @@ def _offset(part, radius_map, medial, voxel):
     return compute_offset(part, OffsetParams(voxel_size=voxel, radius_map=radius_map, medial_axis=medial))
 
 
-def study_u(walls, offsets, cell, patches, core_voxel, out):
+def study_u(walls, offsets, cell, patches, core_voxel, out, tag=""):
     """Figure 8: normalised temperature-term optimum over offset thickness, per wall."""
     from tests.fixtures import u_shape
     from varoffset_core.thermal import ThermalParams
@@ -72,7 +72,7 @@ def study_u(walls, offsets, cell, patches, core_voxel, out):
             print(json.dumps(row), flush=True)
             with open(out, "w") as fh:
                 json.dump(rows, fh, indent=1)
-    plot_u(rows, os.path.join(IMAGES, "thermal_u_shape.png"))
+    plot_u(rows, os.path.join(IMAGES, f"thermal_u_shape{tag}.png"))
     return rows
 
 
@@ -197,12 +197,13 @@ def main(argv=None):
     p.add_argument("--core-voxel", type=float, default=None, help="voxel of the offset runs, mm")
     p.add_argument("--radius", type=float, default=10.0, help="constant offset of the rib cases, mm")
     p.add_argument("--out", default=None)
+    p.add_argument("--tag", default="", help="suffix of the plot's file name (u study)")
     a = p.parse_args(argv)
     out = a.out or f"/tmp/thermal_{a.study}.json"
     os.makedirs(IMAGES, exist_ok=True)
     print(f"# {a.study} on {os.cpu_count()} cores, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}", flush=True)
     if a.study == "u":
-        study_u(a.walls, a.offsets, a.cell or 0.25, a.patches or 30, a.core_voxel or 1.0, out)
+        study_u(a.walls, a.offsets, a.cell or 0.25, a.patches or 30, a.core_voxel or 1.0, out, a.tag)
     elif a.study == "rib":
         study_rib(a.cell or 0.25, a.patches or 100, a.iterations or 40, a.core_voxel or 0.5, a.radius, out)
     else:
