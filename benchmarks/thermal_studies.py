@@ -86,11 +86,11 @@ def plot_u(rows, path):
     for wall in sorted({r["wall"] for r in rows}):
         rs = sorted((r for r in rows if r["wall"] == wall), key=lambda r: r["offset"])
         q = np.array([r["Q_temperature"] for r in rs])
-        ax.plot([r["offset"] for r in rs], q / q.max(), marker="o", label=f"wall {wall:g} mm")
+        ax.semilogy([r["offset"] for r in rs], q / q.max(), marker="o", label=f"wall {wall:g} mm")
     ax.set_xlabel("constant offset thickness (mm)")
     ax.set_ylabel("temperature term at its optimum / max over offsets")
     ax.set_title("U-shape, section y = 0 (cf. paper Figure 8)", fontsize=10)
-    ax.grid(alpha=0.3)
+    ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
@@ -188,7 +188,7 @@ def study_rib3d(cell, patches, iterations, radius, out):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("study", choices=["u", "rib", "rib3d"])
+    p.add_argument("study", choices=["u", "rib", "rib3d", "plot-u"], help="plot-u: redraw the U plot from --out")
     p.add_argument("--cell", type=float, default=None, help="thermal cell, mm (0.25 for u/rib, 1.0 for rib3d)")
     p.add_argument("--walls", type=float, nargs="+", default=[1, 2, 3, 4, 5, 6])
     p.add_argument("--offsets", type=float, nargs="+", default=[6, 7, 8, 9, 10, 11, 12, 13, 14, 15])
@@ -202,7 +202,10 @@ def main(argv=None):
     out = a.out or f"/tmp/thermal_{a.study}.json"
     os.makedirs(IMAGES, exist_ok=True)
     print(f"# {a.study} on {os.cpu_count()} cores, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}", flush=True)
-    if a.study == "u":
+    if a.study == "plot-u":
+        with open(out) as fh:
+            plot_u(json.load(fh), os.path.join(IMAGES, f"thermal_u_shape{a.tag}.png"))
+    elif a.study == "u":
         study_u(a.walls, a.offsets, a.cell or 0.25, a.patches or 30, a.core_voxel or 1.0, out, a.tag)
     elif a.study == "rib":
         study_rib(a.cell or 0.25, a.patches or 100, a.iterations or 40, a.core_voxel or 0.5, a.radius, out)
