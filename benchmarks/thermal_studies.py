@@ -41,7 +41,7 @@ def _offset(part, radius_map, medial, voxel):
     return compute_offset(part, OffsetParams(voxel_size=voxel, radius_map=radius_map, medial_axis=medial))
 
 
-def study_u(walls, offsets, cell, patches, core_voxel, out, tag=""):
+def study_u(walls, offsets, cell, patches, core_voxel, out, tag="", mold_temp=50.0):
     """Figure 8: normalised temperature-term optimum over offset thickness, per wall."""
     from tests.fixtures import u_shape
     from varoffset_core.thermal import ThermalParams
@@ -55,7 +55,8 @@ def study_u(walls, offsets, cell, patches, core_voxel, out, tag=""):
             t0 = time.perf_counter()
             res = _offset(part, f"constant:{off}", False, min(core_voxel, wall / 2))
             t1 = time.perf_counter()
-            params = ThermalParams(section=(1, 0.0), voxel_size=cell, patches=patches, w_morphology=0.0)
+            params = ThermalParams(section=(1, 0.0), voxel_size=cell, patches=patches, w_morphology=0.0,
+                                   mold_temp=mold_temp)
             grid = build_grid(part, res.mesh, cell, section=(1, 0.0))
             problem = Problem(grid, part, params)
             lsq = problem.least_squares()
@@ -197,6 +198,7 @@ def main(argv=None):
     p.add_argument("--core-voxel", type=float, default=None, help="voxel of the offset runs, mm")
     p.add_argument("--radius", type=float, default=10.0, help="constant offset of the rib cases, mm")
     p.add_argument("--out", default=None)
+    p.add_argument("--mold-temp", type=float, default=50.0, help="initial steel temperature (u study), °C")
     p.add_argument("--tag", default="", help="suffix of the plot's file name (u study)")
     a = p.parse_args(argv)
     out = a.out or f"/tmp/thermal_{a.study}.json"
@@ -206,7 +208,7 @@ def main(argv=None):
         with open(out) as fh:
             plot_u(json.load(fh), os.path.join(IMAGES, f"thermal_u_shape{a.tag}.png"))
     elif a.study == "u":
-        study_u(a.walls, a.offsets, a.cell or 0.25, a.patches or 30, a.core_voxel or 1.0, out, a.tag)
+        study_u(a.walls, a.offsets, a.cell or 0.25, a.patches or 30, a.core_voxel or 1.0, out, a.tag, a.mold_temp)
     elif a.study == "rib":
         study_rib(a.cell or 0.25, a.patches or 100, a.iterations or 40, a.core_voxel or 0.5, a.radius, out)
     else:
