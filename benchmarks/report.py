@@ -106,8 +106,9 @@ def _load_note(results: dict) -> str:
         return ""
     cores = results["meta"]["machine"]["cores"]
     return (f"Load average (1 min) before the runs: median {loads[len(loads) // 2]:.1f}, max {loads[-1]:.1f} "
-            f"on {cores} cores" + (" — other work shared the machine, so times are pessimistic."
-                                   if loads[len(loads) // 2] > 0.5 * cores else "."))
+            f"on {cores} cores (the 1-minute average still holds the previous run's threads)"
+            + (" — other work shared the machine, so times are pessimistic." if loads[len(loads) // 2] > cores
+               else "; nothing else ran."))
 
 
 def markdown(results: dict) -> str:
