@@ -14,21 +14,19 @@ from meshlab_plugin import LAYER_INNER, LAYER_MEDIAL, LAYER_OFFSET, apply_variab
 
 pymeshlab = pytest.importorskip("pymeshlab")
 
+from tests.conftest import real_mesh  # noqa: E402
 from tests.fixtures import rib_section  # noqa: E402
 from varoffset_core import OffsetParams, compute_offset  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-MESHES = os.path.join(REPO, "..", "shared", "meshes")
-RPI_CASE = os.path.join(MESHES, "shymel_rpi3b_case_base.stl")
+RPI_CASE_NAME = "shymel_rpi3b_case_base.stl"
 RESOLUTION = 96
 TARGET_FACES = 20000
 INNER_DEPTH = 0.5
 
 
 def _rpi_case_path():
-    if not os.path.isfile(RPI_CASE):
-        pytest.skip(f"../shared/meshes not found: {RPI_CASE} is absent")
-    return RPI_CASE
+    return str(real_mesh(RPI_CASE_NAME))
 
 
 def _part_set(name):
