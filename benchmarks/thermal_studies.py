@@ -77,6 +77,18 @@ def study_u(walls, offsets, cell, patches, core_voxel, out, tag="", mold_temp=50
     return rows
 
 
+def _finish(fig, ax, title, path):
+    """Title, grid and legend of a study plot, then write it to ``path`` and close it."""
+    import matplotlib.pyplot as plt
+
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def plot_u(rows, path):
     import matplotlib
 
@@ -90,12 +102,7 @@ def plot_u(rows, path):
         ax.semilogy([r["offset"] for r in rs], q / q.max(), marker="o", label=f"wall {wall:g} mm")
     ax.set_xlabel("constant offset thickness (mm)")
     ax.set_ylabel("temperature term at its optimum / max over offsets")
-    ax.set_title("U-shape, section y = 0 (cf. paper Figure 8)", fontsize=10)
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _finish(fig, ax, "U-shape, section y = 0 (cf. paper Figure 8)", path)
 
 
 def study_rib(cell, patches, iterations, core_voxel, radius, out):
@@ -147,12 +154,7 @@ def _plot_rib_history(results, path):
         ax.semilogy([h["Q"] for h in r.history], marker="o", ms=3, label=f"{name}: Q = {r.Q:.4f}")
     ax.set_xlabel("L-BFGS-B iteration (0: least-squares start)")
     ax.set_ylabel("Q")
-    ax.set_title("rib section (2 mm walls), section y = 0", fontsize=10)
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _finish(fig, ax, "rib section (2 mm walls), section y = 0", path)
 
 
 def study_rib3d(cell, patches, iterations, radius, out):
