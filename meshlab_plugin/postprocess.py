@@ -35,7 +35,8 @@ from typing import NamedTuple
 import numpy as np
 
 from varoffset_core.mesh_checks import self_intersecting_faces
-from varoffset_core.postprocess import DECIMATION_SHARE, SMOOTHING_SHARE, check_offset_mesh, drop_severed_shells
+from varoffset_core.postprocess import (DECIMATION_SHARE, SMOOTHING_SHARE, check_offset_mesh, drop_severed_shells,
+                                        ring_around)
 from varoffset_core.progress import report
 
 DECIMATION_ROUNDS = 4
@@ -120,12 +121,7 @@ def _crossing_and_ring(vertices, faces):
     crossing = _crossing_faces(scratch)
     if not crossing.any():
         return crossing, np.zeros(len(vertices), bool)
-    faces = np.asarray(faces)
-    touched = np.zeros(len(vertices), bool)
-    touched[faces[crossing]] = True
-    ring = np.zeros(len(vertices), bool)
-    ring[faces[touched[faces].any(axis=1)]] = True
-    return crossing, ring
+    return crossing, ring_around(faces, crossing, len(vertices))
 
 
 def decimate_with_meshlab(vertices, faces, target_faces: int, error_bound: float, voxel_size: float):

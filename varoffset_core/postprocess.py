@@ -94,6 +94,31 @@ def drop_severed_shells(vertices, faces, probe_points, single_region: bool = Fal
     return vertices[used], inverse.reshape(-1, 3), dropped, dropped_volume
 
 
+def ring_around(faces, selected, n_vertices: int) -> np.ndarray:
+    """Vertices of the selected faces and of every face touching them.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+    selected : (m,) bool
+    n_vertices : int
+
+    Returns
+    -------
+    (n_vertices,) bool
+
+    Examples
+    --------
+    >>> ring_around(np.array([[0, 1, 2], [2, 3, 4], [4, 5, 6]]), np.array([True, False, False]), 7)
+    array([ True,  True,  True,  True,  True, False, False])
+    """
+    faces = np.asarray(faces)
+    ring = np.zeros(int(n_vertices), bool)
+    ring[faces[selected].ravel()] = True
+    ring[faces[ring[faces].any(axis=1)].ravel()] = True
+    return ring
+
+
 def smooth_without_crossings(vertices, faces, iterations: int, max_displacement: float, rounds: int = 4):
     """Laplacian smoothing, undone around any face it makes cross another.
 
@@ -120,10 +145,7 @@ def smooth_without_crossings(vertices, faces, iterations: int, max_displacement:
         crossing = self_intersecting_faces(smoothed, faces)
         if not crossing.any():
             break
-        ring = np.zeros(len(original), bool)
-        ring[faces[crossing].ravel()] = True
-        touched = np.any(ring[faces], axis=1)
-        ring[faces[touched].ravel()] = True
+        ring = ring_around(faces, crossing, len(original))
         reverted |= ring
         smoothed[ring] = original[ring]
     return smoothed, int(reverted.sum())
