@@ -6,8 +6,9 @@ largest sum, over the polls every ``poll_s``, of the resident-set high-water mar
 so a peak between two polls is not missed. The ``wait4`` maximum resident set is
 not used: a child spawned with ``vfork`` inherits the high-water mark of the
 parent that spawned it (a large test runner would be counted as the command).
-The memory limit is enforced on that sum by killing the process group; an address-space limit (``ulimit -v``) is not used because numba, LLVM and
-TBB reserve far more virtual memory than they touch.
+The memory limit is enforced on that sum by killing the process group; an
+address-space limit (``ulimit -v``) is not used because numba, LLVM and TBB
+reserve far more virtual memory than they touch.
 """
 
 from __future__ import annotations

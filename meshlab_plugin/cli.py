@@ -15,10 +15,9 @@ import json
 import os
 import re
 import sys
-import warnings
 
 from varoffset_core.cli import OUTPUT_SUFFIXES, add_offset_options, check_output_path, fail, params_from_args, \
-    run_with_errors
+    run_with_errors, show_warnings_as_lines
 
 PROG = "meshlab_plugin"
 PROJECT_SUFFIXES = (".mlp",)
@@ -90,10 +89,6 @@ def save_project(ms, project: str, input_id: int) -> list:
     return written + [project]
 
 
-def _show_warning(message, category, filename, lineno, file=None, line=None):
-    sys.stderr.write(f"{PROG}: warning: {message}\n")
-
-
 def main(argv=None) -> int:
     """Entry point of ``python -m meshlab_plugin``."""
     parser = build_parser()
@@ -106,7 +101,7 @@ def main(argv=None) -> int:
         check_output_path(args.output, "--output", OUTPUT_SUFFIXES, prog=PROG)
     if args.report:
         check_output_path(args.report, "--report", (".json",), prog=PROG)
-    warnings.showwarning = _show_warning
+    show_warnings_as_lines(PROG)
 
     def job():
         import pymeshlab

@@ -110,15 +110,20 @@ def fail(message: str, code: int = 2, prog: str = PROG):
     raise SystemExit(code)
 
 
+def check_output_folder(path: str, what: str, prog: str = PROG) -> None:
+    """Exit 2 unless the folder ``path`` would be written into exists."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        fail(f"{what} folder {folder!r} does not exist — create it first", prog=prog)
+
+
 def check_output_path(path: str, what: str = "--output", suffixes=OUTPUT_SUFFIXES, prog: str = PROG) -> None:
     """Exit 2 unless ``path`` has a known extension and a writable folder."""
     suffix = os.path.splitext(path)[1].lower()
     if suffix not in suffixes:
         fail(f"{what} {path!r} has an unknown extension {suffix or '(none)'!r} — use one of "
              + ", ".join(suffixes), prog=prog)
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        fail(f"{what} folder {folder!r} does not exist — create it first", prog=prog)
+    check_output_folder(path, what, prog)
 
 
 def write_fields(path: str, fields: dict) -> None:
@@ -142,8 +147,12 @@ def run_with_errors(function, prog: str = PROG):
         fail("interrupted", code=130, prog=prog)
 
 
-def _show_warning(message, category, filename, lineno, file=None, line=None):
-    sys.stderr.write(f"{PROG}: warning: {message}\n")
+def show_warnings_as_lines(prog: str = PROG) -> None:
+    """Print every warning as one ``PROG: warning: MESSAGE`` line on standard error."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(f"{prog}: warning: {message}\n")
+
+    warnings.showwarning = show
 
 
 def main(argv=None) -> int:
@@ -156,10 +165,9 @@ def main(argv=None) -> int:
     if args.inner_output:
         check_output_path(args.inner_output, "--inner-output")
     for name in ("report", "fields"):
-        value = getattr(args, name)
-        if value and not os.path.isdir(os.path.dirname(os.path.abspath(value))):
-            fail(f"--{name} folder {os.path.dirname(os.path.abspath(value))!r} does not exist — create it first")
-    warnings.showwarning = _show_warning
+        if getattr(args, name):
+            check_output_folder(getattr(args, name), f"--{name}")
+    show_warnings_as_lines()
 
     def job():
         from .pipeline import compute_offset

@@ -7,7 +7,6 @@ import json
 import os
 import sys
 import time
-import warnings
 
 PROG = "varoffset-thermal"
 
@@ -49,8 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """Entry point of ``varoffset-thermal``."""
-    from ..cli import fail, run_with_errors
-    from ..errors import InputError, MemoryBudgetError
+    from ..cli import OUTPUT_SUFFIXES, check_output_folder, check_output_path, fail, run_with_errors, \
+        show_warnings_as_lines
+    from ..errors import MemoryBudgetError
 
     args = build_parser().parse_args(argv)
 
@@ -62,18 +62,12 @@ def main(argv=None) -> int:
             die(f"{what} {path!r} does not exist — check the path")
     if (args.isosurface is None) != (args.isosurface_output is None):
         die("--isosurface and --isosurface-output go together — give both or neither")
-    for value, what in ((args.report, "--report"), (args.plot, "--plot"), (args.isosurface_output,
-                                                                           "--isosurface-output")):
-        if value and not os.path.isdir(os.path.dirname(os.path.abspath(value))):
-            die(f"{what} folder {os.path.dirname(os.path.abspath(value))!r} does not exist — create it first")
-    if args.isosurface_output and os.path.splitext(args.isosurface_output)[1].lower() not in (".stl", ".ply",
-                                                                                               ".obj", ".off"):
-        die(f"--isosurface-output {args.isosurface_output!r} needs .stl, .ply, .obj or .off")
-
-    def show(message, category, filename, lineno, file=None, line=None):
-        sys.stderr.write(f"{PROG}: warning: {message}\n")
-
-    warnings.showwarning = show
+    for value, what in ((args.report, "--report"), (args.plot, "--plot")):
+        if value:
+            check_output_folder(value, what, prog=PROG)
+    if args.isosurface_output:
+        check_output_path(args.isosurface_output, "--isosurface-output", OUTPUT_SUFFIXES, prog=PROG)
+    show_warnings_as_lines(PROG)
 
     def job():
         from ..memory import peak_memory_mb
@@ -142,10 +136,7 @@ def main(argv=None) -> int:
                              f"patches, {g.n} cells, {timings['total']:.1f} s\n")
         return 0
 
-    try:
-        return run_with_errors(job, prog=PROG)
-    except InputError as exc:  # pragma: no cover - run_with_errors handles VarOffsetError
-        die(str(exc))
+    return run_with_errors(job, prog=PROG)
 
 
 if __name__ == "__main__":
