@@ -156,24 +156,26 @@ def optimise(problem: Problem, u0=None, max_iterations=None, callback=None):
         value, grad = cache[key]
         return value.Q, grad * span
 
+    def entry(value):
+        return {"Q": value.Q, "Q_temperature": value.Q_temperature, "Q_morphology": value.Q_morphology}
+
     def record(x):
         value, _ = cache.get(x.tobytes(), (None, None))
         if value is None:
             _, value = problem.run(lo + span * x)
-        history.append({"Q": value.Q, "Q_temperature": value.Q_temperature, "Q_morphology": value.Q_morphology})
+        history.append(entry(value))
         if callback is not None:
             callback(len(history), value)
 
     x0 = (u0 - lo) / span
-    record_start = fun(x0)
-    v0 = cache[x0.tobytes()][0]
-    history.append({"Q": v0.Q, "Q_temperature": v0.Q_temperature, "Q_morphology": v0.Q_morphology})
     iters = p.max_iterations if max_iterations is None else max_iterations
     if iters == 0:
+        history.append(entry(problem.run(u0)[1]))
         return u0, history, 0, "no iterations"
+    fun(x0)
+    history.append(entry(cache[x0.tobytes()][0]))
     res = minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * problem.P, callback=record,
                    options={"maxiter": iters, "ftol": 1e-10, "gtol": 1e-9, "maxcor": 20})
-    del record_start
     return lo + span * res.x, history, int(res.nit), str(res.message)
 
 
