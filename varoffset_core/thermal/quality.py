@@ -96,9 +96,9 @@ def build_samples(grid: ThermalGrid, part_mesh, k: np.ndarray, inner_depth: floa
     w1 = np.full(m1, 1.0 / m1)
 
     # inner offset: from the closest part-surface point inward by a share of the ray thickness
-    import trimesh
+    from ..bvh import build_bvh, closest_points
 
-    closest, _, tri = trimesh.proximity.closest_point(part_mesh, face_pts)
+    _, tri, closest = closest_points(build_bvh(part_mesh.triangles), face_pts)
     normal = part_mesh.face_normals[tri].copy()
     if grid.section is not None:
         normal[:, grid.section[0]] = 0.0
