@@ -239,15 +239,12 @@ def build_grid(part_mesh, offset_mesh, h: float, section=None, fields=None, max_
         a_sl[axis] = slice(0, -1)
         b_sl[axis] = slice(1, None)
         ma, mb = padded[tuple(a_sl)], padded[tuple(b_sl)]
-        # flat index of the 'a' side cell in the unpadded grid (position along axis - 1)
-        shp = list(grid.shape)
-        shp[axis] += 1
-        pos = np.indices(shp, sparse=False)
         both = (ma > 0) & (mb > 0)
         one = (ma > 0) ^ (mb > 0)
-        # cells a at index pos-1, b at index pos along the axis
+
+        # face k along the axis lies between cells k - 1 (side a) and k (side b) of the unpadded grid
         def flat(offset, mask):
-            p = [pos[d][mask] for d in range(3)]
+            p = list(np.nonzero(mask))
             p[axis] = p[axis] + offset
             return np.ravel_multi_index(p, grid.shape)
         fa, fb = flat(-1, both), flat(0, both)
