@@ -247,3 +247,61 @@ def test_flux_isosurface(rib_offset):
     assert np.all(lo[[0, 2]] >= r.grid.lo[[0, 2]] - 1e-6)
     with pytest.raises(ParameterError):
         flux_isosurface(r, 10 * float(flux.max()))
+
+
+def test_cyclic_initial_state_is_periodic(rib_offset):
+    from varoffset_core.thermal.initial import CYCLE_TOLERANCE
+
+    problem = small_problem(rib_offset, initial_state="cyclic")
+    info = problem.initial_info
+    assert info["kind"] == "cyclic" and 2 <= info["cycles"] < 60 and info["last_change"] <= CYCLE_TOLERANCE
+    poly = problem.grid.material_of_active() == POLYMER
+    T0 = problem.T0
+    assert np.all(T0[poly] == problem.params.melt_temp)
+    # the cavity has warmed the steel above the mold temperature, and nothing is below it
+    assert T0[~poly].min() >= problem.params.mold_temp - 1e-9 and T0[~poly].max() > problem.params.mold_temp + 1
+    # one more shot from this state gives the same steel back
+    Bu = problem.system.B @ np.full(problem.P, problem.params.mold_temp)
+    T = T0
+    for _ in range(problem.n_tc):
+        T = problem.system.step(T, Bu)
+    assert np.max(np.abs(T[~poly] - T0[~poly])) <= CYCLE_TOLERANCE
+
+
+def test_initial_field_is_sampled_at_cell_centres(rib_offset, tmp_path):
+    part, info, result = rib_offset
+    grid = build_grid(part, result.mesh, 1.0, section=(1, 0.0), fields=result.fields)
+    lo, hi = grid.centres().min(axis=0) - 3.0, grid.centres().max(axis=0) + 3.0
+    voxel = 0.7
+    axes = [np.arange(a, b + voxel, voxel) for a, b in zip(lo, hi)]
+    X, Y, Z = np.meshgrid(*axes, indexing="ij")
+    temperature = 40.0 + 0.5 * X - 0.25 * Z
+    path = tmp_path / "initial.npz"
+    np.savez(path, temperature=temperature, origin=lo, voxel_size=voxel)
+    params = ThermalParams(section=(1, 0.0), voxel_size=1.0, patches=4, steps=20)
+    problem = Problem(grid, part, params, initial=str(path))
+    c = grid.centres()
+    assert problem.initial_info["kind"] == "given field"
+    assert np.allclose(problem.T0, 40.0 + 0.5 * c[:, 0] - 0.25 * c[:, 2], atol=1e-3)
+    np.savez(tmp_path / "small.npz", temperature=temperature[:5, :5, :5], origin=lo, voxel_size=voxel)
+    from varoffset_core.errors import InputError
+
+    with pytest.raises(InputError, match="lie outside it"):
+        Problem(grid, part, params, initial=str(tmp_path / "small.npz"))
+
+
+def test_cli_initial_options(rib_files, tmp_path, capsys):
+    d = rib_files
+    report = tmp_path / "thermal.json"
+    assert thermal_main([str(d / "part.stl"), str(d / "offset.stl"), "--fields", str(d / "fields.npz"),
+                         "--section", "y=0", "--patches", "6", "--iterations", "1", "--steps", "40",
+                         "--initial", "cyclic", "--report", str(report), "--quiet"]) == 0
+    initial = json.loads(report.read_text())["simulation"]["initial"]
+    assert initial["kind"] == "cyclic" and initial["steel_max"] > initial["steel_min"] + 1
+    (tmp_path / "bad.npz").write_bytes(b"not an npz")
+    for value, words in (("warm", "does not exist"), (str(tmp_path / "bad.npz"), "cannot read")):
+        with pytest.raises(SystemExit) as exc:
+            thermal_main([str(d / "part.stl"), str(d / "offset.stl"), "--initial", value, "--quiet"])
+        assert exc.value.code == 2
+        lines = _err(capsys)
+        assert len(lines) == 1 and words in lines[0], lines

@@ -30,6 +30,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transition-temp", type=float, default=120.0, metavar="C", help="T_t (default 120)")
     p.add_argument("--melt-temp", type=float, default=230.0, metavar="C", help="initial part temperature (230)")
     p.add_argument("--mold-temp", type=float, default=50.0, metavar="C", help="initial steel temperature (50)")
+    p.add_argument("--initial", default="uniform", metavar="KIND|FIELD.npz",
+                   help="initial state: uniform (part at melt, steel at mold temperature; default), cyclic (the "
+                        "periodic production state, design boundary at the mold temperature) or an NPZ with "
+                        "temperature (3D array, °C), origin and voxel_size (mm)")
     p.add_argument("--bounds", type=float, nargs=2, default=(10.0, 120.0), metavar=("LOW", "HIGH"),
                    help="patch temperature bounds (default 10 120)")
     p.add_argument("--patches", type=int, default=100, metavar="N", help="design patches (default 100)")
@@ -57,7 +61,9 @@ def main(argv=None) -> int:
     def die(msg):
         fail(msg, prog=PROG)
 
-    for path, what in ((args.part, "PART"), (args.offset, "OFFSET"), (args.fields, "--fields")):
+    initial_file = args.initial if args.initial not in ("uniform", "cyclic") else None
+    for path, what in ((args.part, "PART"), (args.offset, "OFFSET"), (args.fields, "--fields"),
+                       (initial_file, "--initial")):
         if path and not os.path.isfile(path):
             die(f"{what} {path!r} does not exist — check the path")
     if (args.isosurface is None) != (args.isosurface_output is None):
@@ -79,7 +85,8 @@ def main(argv=None) -> int:
         lsq = False if args.no_lsq_start else (True if args.lsq_start else None)
         params = ThermalParams(cooling_time=args.cooling_time, steps=args.steps, ejection_temp=args.ejection_temp,
                                transition_temp=args.transition_temp, melt_temp=args.melt_temp,
-                               mold_temp=args.mold_temp, bounds=tuple(args.bounds), patches=args.patches,
+                               mold_temp=args.mold_temp, initial_state="uniform" if initial_file else args.initial,
+                               bounds=tuple(args.bounds), patches=args.patches,
                                voxel_size=args.voxel_size, section=section, max_iterations=args.iterations,
                                lsq_start=lsq, max_cells=args.max_cells)
 
@@ -88,7 +95,8 @@ def main(argv=None) -> int:
                 sys.stderr.write(f"{PROG}: iteration {it}: Q = {value.Q:.6f}\n")
 
         try:
-            result = evaluate(args.part, args.offset, params, fields=args.fields, callback=progress)
+            result = evaluate(args.part, args.offset, params, fields=args.fields, initial=initial_file,
+                              callback=progress)
         except MemoryError as exc:
             if isinstance(exc, MemoryBudgetError):
                 raise
@@ -121,7 +129,7 @@ def main(argv=None) -> int:
                      **{k: v for k, v in result.info.items() if k in ("cells", "polymer_cells", "boundary_faces",
                                                                     "cut_faces", "surface_faces",
                                                                     "inner_points")}},
-            "simulation": {k: result.info[k] for k in ("steps_run", "dt_s", "uncrossed", "mean_crossing_time_s",
+            "simulation": {k: result.info[k] for k in ("initial", "steps_run", "dt_s", "uncrossed", "mean_crossing_time_s",
                                                        "Q_rate", "Q_time", "evaluations", "message")},
             "params": {k: v for k, v in params.as_dict().items() if k not in ("polymer", "steel")},
             "materials": {"polymer": params.polymer.__dict__, "steel": params.steel.__dict__},

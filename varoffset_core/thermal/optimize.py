@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import InputError
 from .grid import POLYMER, ThermalGrid, build_grid
+from .initial import cyclic_initial, field_initial, load_initial_field, uniform_initial
 from .params import ThermalParams
 from .patches import make_patches
 from .quality import Samples, adjoint_sources, build_samples, quality
@@ -82,8 +83,9 @@ class Problem:
     grid : ThermalGrid
     part_mesh : trimesh.Trimesh
     params : ThermalParams
-    initial : (n,) float or None
-        Initial active-cell temperatures, °C (default: melt in the part, mold in the steel).
+    initial : (n,) float, dict, path or None
+        Initial temperatures, °C: one per active cell, or a field on a grid
+        (``initial.load_initial_field``); None: ``params.initial_state``.
     """
 
     def __init__(self, grid: ThermalGrid, part_mesh, params: ThermalParams, initial=None):
@@ -92,14 +94,26 @@ class Problem:
                                            params.patch_normal_mm, params.seed)
         self.system: System = assemble(grid, params, self.labels, self.P)
         self.samples: Samples = build_samples(grid, part_mesh, self.system.k, params.inner_depth)
-        poly = grid.material_of_active() == POLYMER
-        if initial is None:
-            self.T0 = np.where(poly, params.melt_temp, params.mold_temp).astype(np.float64)
-        else:
+        self.n_tc = params.steps
+        self.initial_info = {"kind": params.initial_state}
+        if initial is None and params.initial_state == "cyclic":
+            self.T0, cycles, change = cyclic_initial(self.system, grid, params.melt_temp, params.mold_temp,
+                                                     self.n_tc)
+            self.initial_info.update(cycles=cycles, last_change=change)
+        elif initial is None:
+            self.T0 = uniform_initial(grid, params.melt_temp, params.mold_temp)
+        elif isinstance(initial, (np.ndarray, list, tuple)):
             self.T0 = np.asarray(initial, dtype=np.float64).reshape(-1)
             if self.T0.size != grid.n:
                 raise InputError(f"the initial field has {self.T0.size} values, the grid {grid.n} active cells")
-        self.n_tc = params.steps
+            self.initial_info["kind"] = "given per cell"
+        else:
+            self.T0 = field_initial(grid, load_initial_field(initial))
+            self.initial_info["kind"] = "given field"
+        steel = grid.material_of_active() != POLYMER
+        if steel.any():
+            self.initial_info.update(steel_min=float(self.T0[steel].min()), steel_max=float(self.T0[steel].max()),
+                                     steel_mean=float(self.T0[steel].mean()))
         self.max_steps = int(np.ceil(params.steps * params.max_time_factor))
         self.evaluations = 0
 
@@ -209,8 +223,10 @@ def evaluate(part, offset, params: ThermalParams | None = None, fields=None, ini
     params : ThermalParams, optional
     fields : dict or str, optional
         The offset run's fields (an NPZ from ``varoffset --fields``).
-    initial : (n_active,) float, optional
-        Initial temperatures of the active cells, °C.
+    initial : (n_active,) float, dict or path, optional
+        Initial temperatures, °C: one per active cell, or a field on a regular
+        grid (an NPZ or dict with ``temperature``, ``origin``, ``voxel_size``,
+        sampled at the cell centres); default: ``params.initial_state``.
     callback : callable, optional
         ``callback(iteration, QualityValue)``.
 
@@ -225,6 +241,8 @@ def evaluate(part, offset, params: ThermalParams | None = None, fields=None, ini
     started = time.perf_counter()
     params = params or ThermalParams()
     timings = {}
+    if initial is not None and not isinstance(initial, (np.ndarray, list, tuple)):
+        initial = load_initial_field(initial)
     part_mesh = _load_mesh(part, "the part")
     if hasattr(offset, "fields") and hasattr(offset, "mesh"):
         fields = offset.fields if fields is None else fields
@@ -269,7 +287,7 @@ def evaluate(part, offset, params: ThermalParams | None = None, fields=None, ini
             "boundary_faces": int(grid.boundary_cell.size), "cut_faces": grid.cut_faces,
             "surface_faces": int(problem.samples.surface_points.shape[0]),
             "inner_points": int(problem.samples.inner_points.shape[0]), "uncrossed": value.uncrossed,
-            "steps_run": fw.steps_run, "dt_s": params.dt, "Q_rate": value.Q_rate, "Q_time": value.Q_time,
+            "initial": problem.initial_info, "steps_run": fw.steps_run, "dt_s": params.dt, "Q_rate": value.Q_rate, "Q_time": value.Q_time,
             "mean_crossing_time_s": float(np.nanmean(value.crossing_time)) if np.isfinite(value.crossing_time).any() else None}
     return ThermalResult(Q=value.Q, Q_temperature=value.Q_temperature, Q_morphology=value.Q_morphology,
                          patch_temperatures=u, surface_points=problem.samples.surface_points,

@@ -56,6 +56,11 @@ class ThermalParams:
         t_c, s (default 10).
     ejection_temp, transition_temp, melt_temp, mold_temp : float
         T_ejec (90), T_t (120), melt (230) and initial mold (50) temperatures, °C.
+    initial_state : str
+        ``"uniform"`` (part at melt, steel at mold temperature) or ``"cyclic"``
+        (the periodic production state with the design boundary at the mold
+        temperature; see ``initial.cyclic_initial``). A field of the user's is
+        given to ``evaluate(initial=...)`` instead.
     steps : int
         Implicit Euler steps over t_c (default 200: dt = t_c / 200).
     max_time_factor : float
@@ -95,6 +100,7 @@ class ThermalParams:
     transition_temp: float = 120.0
     melt_temp: float = 230.0
     mold_temp: float = 50.0
+    initial_state: str = "uniform"
     steps: int = 200
     max_time_factor: float = 10.0
     patches: int = 100
@@ -152,6 +158,8 @@ class ThermalParams:
         if not self.mold_temp < self.transition_temp:
             raise ParameterError(f"temperatures out of order: --mold-temp {self.mold_temp} °C must be below the "
                                  f"transition temperature {self.transition_temp} °C")
+        if self.initial_state not in ("uniform", "cyclic"):
+            raise ParameterError(f"--initial must be uniform, cyclic or an NPZ field, got {self.initial_state!r}")
         lo, hi = self.bounds
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ParameterError(f"patch temperature bounds must be finite with low < high, got {self.bounds}")
