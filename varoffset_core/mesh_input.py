@@ -244,25 +244,24 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     faces = np.asarray(clean.faces, dtype=np.int64)
     vertices = np.asarray(clean.vertices, dtype=np.float64)
 
-    body_of_face = trimesh.graph.connected_component_labels(clean.face_adjacency, node_count=len(faces))
+    edges = edge_table(faces, len(vertices))
+    body_of_face = trimesh.graph.connected_component_labels(_face_pairs(edges), node_count=len(faces))
     n_bodies = int(body_of_face.max()) + 1
-    faces, flipped = _orient_bodies(vertices, faces, body_of_face, n_bodies)
-    oriented = trimesh.Trimesh(vertices, faces, process=False)
-    normals = np.asarray(oriented.face_normals, dtype=np.float64)
-    boundary = int((edge_table(faces, len(vertices)).uses == 1).sum())
-    corner_body = np.repeat(body_of_face, 3)
-    corner_xyz = vertices[faces.ravel()]
-    lower = np.full((n_bodies, 3), np.inf)
-    upper = np.full((n_bodies, 3), -np.inf)
-    np.minimum.at(lower, corner_body, corner_xyz)
-    np.maximum.at(upper, corner_body, corner_xyz)
+    faces, flipped = _orient_bodies(vertices, faces, body_of_face, n_bodies, edges)
+    normals = np.asarray(trimesh.Trimesh(vertices, faces, process=False).face_normals, dtype=np.float64)
+    boundary = int((edges.uses == 1).sum())
+    corners = vertices[faces]
+    by_body = np.argsort(body_of_face, kind="stable")
+    starts = np.searchsorted(body_of_face[by_body], np.arange(n_bodies))
+    lower = np.minimum.reduceat(corners.min(axis=1)[by_body], starts, axis=0)
+    upper = np.maximum.reduceat(corners.max(axis=1)[by_body], starts, axis=0)
     bounds = [np.stack([lower[b], upper[b]]) for b in range(n_bodies)]
     extents = upper.max(axis=0) - lower.min(axis=0)
     warning = unit_warning(extents)
     if warning:
         warnings.warn(f"{name} {warning}", PartScaleWarning, stacklevel=2)
     return PartMesh(vertices=vertices, faces=faces, face_normals=normals, body_of_face=body_of_face,
-                    body_bounds=bounds, watertight=bool(oriented.is_watertight), boundary_edges=boundary,
+                    body_bounds=bounds, watertight=bool((edges.uses == 2).all()), boundary_edges=boundary,
                     units=units, flipped_bodies=flipped, source=source)
 
 
@@ -310,12 +309,22 @@ def unit_warning(extents) -> str:
     return ""
 
 
-def _orient_bodies(vertices, faces, body_of_face, n_bodies):
-    """Wind every body consistently and turn it outward (positive signed volume)."""
+def _face_pairs(edges) -> np.ndarray:
+    """(k, 2) int64: the two faces of every edge used by exactly two faces."""
+    corner_edge = edges.edge_of_corner.ravel()
+    order = np.argsort(corner_edge, kind="stable")
+    shared = edges.uses[corner_edge[order]] == 2
+    return (order[shared] // 3).reshape(-1, 2)
+
+
+def _orient_bodies(vertices, faces, body_of_face, n_bodies, edges):
+    """Wind every body consistently and turn it outward (positive signed volume).
+
+    ``edges`` is the edge table of ``faces``; flipping faces keeps their
+    undirected edges, so it stays valid for the result."""
     import trimesh
 
     faces = faces.copy()
-    edges = edge_table(faces, len(vertices))
     same_direction = (edges.uses == 2) & (edges.forward_uses != 1)
     inconsistent_bodies = np.unique(body_of_face[same_direction[edges.edge_of_corner].any(axis=1)])
     for b in inconsistent_bodies:
@@ -323,8 +332,8 @@ def _orient_bodies(vertices, faces, body_of_face, n_bodies):
         sub = trimesh.Trimesh(vertices, faces[sel], process=False)
         trimesh.repair.fix_winding(sub)
         faces[sel] = sub.faces
-    centre = np.zeros((n_bodies, 3))
-    np.add.at(centre, body_of_face, vertices[faces].mean(axis=1))
+    face_centre = vertices[faces].mean(axis=1)
+    centre = np.stack([np.bincount(body_of_face, face_centre[:, a], n_bodies) for a in range(3)], axis=1)
     centre /= np.maximum(np.bincount(body_of_face, minlength=n_bodies), 1)[:, None]
     tri = vertices[faces] - centre[body_of_face][:, None, :]
     signed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
