@@ -41,7 +41,7 @@ def _offset(part, radius_map, medial, voxel):
     return compute_offset(part, OffsetParams(voxel_size=voxel, radius_map=radius_map, medial_axis=medial))
 
 
-def study_u(walls, offsets, cell, patches, core_voxel, out, tag="", mold_temp=50.0):
+def study_u(walls, offsets, cell, patches, core_voxel, out, tag="", mold_temp=50.0, initial="uniform"):
     """Figure 8: normalised temperature-term optimum over offset thickness, per wall."""
     from tests.fixtures import u_shape
     from varoffset_core.thermal import ThermalParams
@@ -56,10 +56,10 @@ def study_u(walls, offsets, cell, patches, core_voxel, out, tag="", mold_temp=50
             res = _offset(part, f"constant:{off}", False, min(core_voxel, wall / 2))
             t1 = time.perf_counter()
             params = ThermalParams(section=(1, 0.0), voxel_size=cell, patches=patches, w_morphology=0.0,
-                                   mold_temp=mold_temp)
+                                   mold_temp=mold_temp, initial_state=initial)
             grid = build_grid(part, res.mesh, cell, section=(1, 0.0))
             problem = Problem(grid, part, params)
-            lsq = problem.least_squares()
+            lsq = problem.settle_production() if initial == "production" else problem.least_squares()
             fw, value = problem.run(lsq["u"])
             row = {"wall": wall, "offset": off, "Q_temperature": value.Q_temperature,
                    "lsq_Q_temperature": lsq["Q_temperature"], "cells": grid.n, "patches": problem.P,
@@ -68,7 +68,7 @@ def study_u(walls, offsets, cell, patches, core_voxel, out, tag="", mold_temp=50
                                            (lsq["u"] >= params.bounds[1] - 1e-6))),
                    "surface_T_min": float((problem.samples.surface @ fw.T_tc).min()),
                    "surface_T_max": float((problem.samples.surface @ fw.T_tc).max()),
-                   "core_s": round(t1 - t0, 2), "thermal_s": round(time.perf_counter() - t1, 2)}
+                   "initial": problem.initial_info, "core_s": round(t1 - t0, 2), "thermal_s": round(time.perf_counter() - t1, 2)}
             rows.append(row)
             print(json.dumps(row), flush=True)
             with open(out, "w") as fh:
@@ -202,6 +202,8 @@ def main(argv=None):
     p.add_argument("--out", default=None)
     p.add_argument("--mold-temp", type=float, default=50.0, help="initial steel temperature (u study), °C")
     p.add_argument("--tag", default="", help="suffix of the plot's file name (u study)")
+    p.add_argument("--initial", default="uniform", choices=["uniform", "cyclic", "production"],
+                   help="initial state of the u study (see varoffset-thermal --initial)")
     a = p.parse_args(argv)
     out = a.out or f"/tmp/thermal_{a.study}.json"
     os.makedirs(IMAGES, exist_ok=True)
@@ -210,7 +212,8 @@ def main(argv=None):
         with open(out) as fh:
             plot_u(json.load(fh), os.path.join(IMAGES, f"thermal_u_shape{a.tag}.png"))
     elif a.study == "u":
-        study_u(a.walls, a.offsets, a.cell or 0.25, a.patches or 30, a.core_voxel or 1.0, out, a.tag, a.mold_temp)
+        study_u(a.walls, a.offsets, a.cell or 0.25, a.patches or 30, a.core_voxel or 1.0, out, a.tag, a.mold_temp,
+                a.initial)
     elif a.study == "rib":
         study_rib(a.cell or 0.25, a.patches or 100, a.iterations or 40, a.core_voxel or 0.5, a.radius, out)
     else:

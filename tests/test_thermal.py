@@ -305,3 +305,24 @@ def test_cli_initial_options(rib_files, tmp_path, capsys):
         assert exc.value.code == 2
         lines = _err(capsys)
         assert len(lines) == 1 and words in lines[0], lines
+
+
+def test_production_state_is_periodic_at_its_own_optimum(rib_offset):
+    from varoffset_core.thermal.optimize import PRODUCTION_TOLERANCE
+
+    problem = small_problem(rib_offset, initial_state="production", w_morphology=0.0)
+    lsq = problem.settle_production()
+    info = problem.initial_info
+    assert info["rounds"] >= 2 and info["last_move"] <= PRODUCTION_TOLERANCE
+    # the returned optimum is the one of the final state
+    again = problem.least_squares()
+    assert np.allclose(again["u"], lsq["u"], atol=1e-8)
+    # and one shot at that optimum gives the steel back (to the patch and cycle tolerances)
+    poly = problem.grid.material_of_active() == POLYMER
+    Bu = problem.system.B @ lsq["u"]
+    T = problem.T0
+    for _ in range(problem.n_tc):
+        T = problem.system.step(T, Bu)
+    assert np.max(np.abs(T[~poly] - problem.T0[~poly])) <= 2 * PRODUCTION_TOLERANCE
+    # the steel ran warmer than the 50 °C start: the optimum patches sit above it
+    assert info["steel_mean"] > problem.params.mold_temp + 5

@@ -32,7 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mold-temp", type=float, default=50.0, metavar="C", help="initial steel temperature (50)")
     p.add_argument("--initial", default="uniform", metavar="KIND|FIELD.npz",
                    help="initial state: uniform (part at melt, steel at mold temperature; default), cyclic (the "
-                        "periodic production state, design boundary at the mold temperature) or an NPZ with "
+                        "periodic state of repeated shots, design boundary at the mold temperature), production "
+                        "(the periodic state at the optimised patch temperatures themselves) or an NPZ with "
                         "temperature (3D array, °C), origin and voxel_size (mm)")
     p.add_argument("--bounds", type=float, nargs=2, default=(10.0, 120.0), metavar=("LOW", "HIGH"),
                    help="patch temperature bounds (default 10 120)")
@@ -61,7 +62,7 @@ def main(argv=None) -> int:
     def die(msg):
         fail(msg, prog=PROG)
 
-    initial_file = args.initial if args.initial not in ("uniform", "cyclic") else None
+    initial_file = args.initial if args.initial not in ("uniform", "cyclic", "production") else None
     for path, what in ((args.part, "PART"), (args.offset, "OFFSET"), (args.fields, "--fields"),
                        (initial_file, "--initial")):
         if path and not os.path.isfile(path):

@@ -1,13 +1,16 @@
 """Initial temperature fields of the cooling run (°C, one value per active cell).
 
-Three kinds:
+Four kinds:
 
 * ``uniform``: the part at the melt temperature, the steel at the mold
   temperature (the default);
-* ``cyclic``: the periodic production state — shot after shot with the design
-  boundary held at the mold temperature, each shot starting with the part at
-  the melt temperature and the steel as the previous shot left it at t_c (no
-  mold-open time), until the steel repeats to a tolerance;
+* ``cyclic``: the periodic state of shot after shot with the design boundary
+  held at the mold temperature, each shot starting with the part at the melt
+  temperature and the steel as the previous shot left it at t_c (no mold-open
+  time), until the steel repeats to a tolerance;
+* ``production``: the same periodic state, but with the design boundary at the
+  optimised patch temperatures themselves — the mold running at its own
+  optimum (``optimize.Problem.settle_production``);
 * a field given by the user on a regular grid (origin, voxel size, the same
   convention as the core's ``--fields``), sampled trilinearly at the cell
   centres.
@@ -22,7 +25,7 @@ import numpy as np
 from ..errors import InputError
 from .grid import POLYMER, ThermalGrid, _trilinear
 
-INITIAL_KINDS = ("uniform", "cyclic")
+INITIAL_KINDS = ("uniform", "cyclic", "production")
 CYCLE_TOLERANCE = 0.01  # °C, largest change of the steel from one shot to the next
 MAX_CYCLES = 60
 
@@ -33,20 +36,25 @@ def uniform_initial(grid: ThermalGrid, melt_temp: float, mold_temp: float) -> np
     return np.where(poly, melt_temp, mold_temp).astype(np.float64)
 
 
-def cyclic_initial(system, grid: ThermalGrid, melt_temp: float, mold_temp: float, n_tc: int,
+def cyclic_initial(system, grid: ThermalGrid, melt_temp: float, boundary_temps, n_tc: int, start=None,
                    tolerance: float = CYCLE_TOLERANCE, max_cycles: int = MAX_CYCLES):
-    """Periodic production state with every design face at ``mold_temp``.
+    """Periodic state of repeated shots with the design boundary at fixed temperatures.
 
     Parameters
     ----------
     system : solver.System
         The factorised system of the grid.
     grid : ThermalGrid
-    melt_temp, mold_temp : float, °C
+    melt_temp : float, °C
+    boundary_temps : float or (P,) float, °C
+        Temperature of every patch (a float: all the same, e.g. the mold temperature).
     n_tc : int
         Time steps per shot (to t_c).
     tolerance : float, °C
         Stop when no steel cell changes by more than this from one shot to the next.
+    start : (n,) float, optional
+        State to start the first shot from (default: the steel at the mean of
+        ``boundary_temps``, the part at the melt temperature).
     max_cycles : int
 
     Returns
@@ -60,8 +68,9 @@ def cyclic_initial(system, grid: ThermalGrid, melt_temp: float, mold_temp: float
         ``max_cycles`` ran out).
     """
     poly = grid.material_of_active() == POLYMER
-    T0 = uniform_initial(grid, melt_temp, mold_temp)
-    Bu = system.B @ np.full(system.B.shape[1], float(mold_temp))
+    u = np.broadcast_to(np.asarray(boundary_temps, dtype=np.float64), (system.B.shape[1],))
+    T0 = uniform_initial(grid, melt_temp, float(u.mean())) if start is None else np.where(poly, melt_temp, start)
+    Bu = system.B @ u
     change = np.inf
     cycles = 0
     while cycles < max_cycles and change > tolerance:

@@ -18,6 +18,9 @@ import numpy as np
 from ..errors import InputError
 from .grid import POLYMER, ThermalGrid, build_grid
 from .initial import cyclic_initial, field_initial, load_initial_field, uniform_initial
+
+PRODUCTION_ROUNDS = 10
+PRODUCTION_TOLERANCE = 0.05  # °C, largest patch-temperature move between two rounds
 from .params import ThermalParams
 from .patches import make_patches
 from .quality import Samples, adjoint_sources, build_samples, quality
@@ -96,7 +99,7 @@ class Problem:
         self.samples: Samples = build_samples(grid, part_mesh, self.system.k, params.inner_depth)
         self.n_tc = params.steps
         self.initial_info = {"kind": params.initial_state}
-        if initial is None and params.initial_state == "cyclic":
+        if initial is None and params.initial_state in ("cyclic", "production"):
             self.T0, cycles, change = cyclic_initial(self.system, grid, params.melt_temp, params.mold_temp,
                                                      self.n_tc)
             self.initial_info.update(cycles=cycles, last_change=change)
@@ -110,12 +113,43 @@ class Problem:
         else:
             self.T0 = field_initial(grid, load_initial_field(initial))
             self.initial_info["kind"] = "given field"
-        steel = grid.material_of_active() != POLYMER
+        self._describe_steel()
+        self.max_steps = int(np.ceil(params.steps * params.max_time_factor))
+        self.evaluations = 0
+
+    def _describe_steel(self):
+        steel = self.grid.material_of_active() != POLYMER
         if steel.any():
             self.initial_info.update(steel_min=float(self.T0[steel].min()), steel_max=float(self.T0[steel].max()),
                                      steel_mean=float(self.T0[steel].mean()))
-        self.max_steps = int(np.ceil(params.steps * params.max_time_factor))
-        self.evaluations = 0
+
+    def settle_production(self, max_rounds: int = PRODUCTION_ROUNDS, tolerance: float = PRODUCTION_TOLERANCE):
+        """Make the initial state the periodic one under the design's own optimum.
+
+        Alternates the bounded least-squares optimum of the temperature term
+        (initial state fixed) with the periodic state of repeated shots at those
+        patch temperatures (started from the previous one), until no patch
+        temperature moves by more than ``tolerance`` °C. ``self.T0`` is left at
+        that state.
+
+        Returns
+        -------
+        dict
+            The least-squares optimum for the final state (as ``least_squares``).
+        """
+        u = np.full(self.P, float(self.params.mold_temp))
+        for rounds in range(1, max_rounds + 1):
+            lsq = self.least_squares()
+            moved = float(np.max(np.abs(lsq["u"] - u)))
+            u = lsq["u"]
+            if moved <= tolerance or rounds == max_rounds:
+                break
+            self.T0, cycles, _ = cyclic_initial(self.system, self.grid, self.params.melt_temp, u, self.n_tc,
+                                                start=self.T0)
+            self.initial_info["cycles"] += cycles
+        self.initial_info.update(rounds=rounds, last_move=moved)
+        self._describe_steel()
+        return lsq
 
     def run(self, u):
         """Forward run and Q at patch temperatures u (°C)."""
@@ -274,7 +308,9 @@ def evaluate(part, offset, params: ThermalParams | None = None, fields=None, ini
     lsq = None
     use_lsq = params.lsq_start if params.lsq_start is not None else grid.section is not None
     t = time.perf_counter()
-    if use_lsq:
+    if params.initial_state == "production" and initial is None:
+        lsq = problem.settle_production()
+    elif use_lsq:
         lsq = problem.least_squares()
     timings["least_squares"] = time.perf_counter() - t
     t = time.perf_counter()

@@ -57,10 +57,11 @@ class ThermalParams:
     ejection_temp, transition_temp, melt_temp, mold_temp : float
         T_ejec (90), T_t (120), melt (230) and initial mold (50) temperatures, °C.
     initial_state : str
-        ``"uniform"`` (part at melt, steel at mold temperature) or ``"cyclic"``
-        (the periodic production state with the design boundary at the mold
-        temperature; see ``initial.cyclic_initial``). A field of the user's is
-        given to ``evaluate(initial=...)`` instead.
+        ``"uniform"`` (part at melt, steel at mold temperature), ``"cyclic"``
+        (the periodic state of repeated shots with the design boundary at the
+        mold temperature) or ``"production"`` (the periodic state with the
+        boundary at the optimised patch temperatures; see ``initial``). A field
+        of the user's is given to ``evaluate(initial=...)`` instead.
     steps : int
         Implicit Euler steps over t_c (default 200: dt = t_c / 200).
     max_time_factor : float
@@ -158,8 +159,9 @@ class ThermalParams:
         if not self.mold_temp < self.transition_temp:
             raise ParameterError(f"temperatures out of order: --mold-temp {self.mold_temp} °C must be below the "
                                  f"transition temperature {self.transition_temp} °C")
-        if self.initial_state not in ("uniform", "cyclic"):
-            raise ParameterError(f"--initial must be uniform, cyclic or an NPZ field, got {self.initial_state!r}")
+        if self.initial_state not in ("uniform", "cyclic", "production"):
+            raise ParameterError("--initial must be uniform, cyclic, production or an NPZ field, got "
+                                 f"{self.initial_state!r}")
         lo, hi = self.bounds
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ParameterError(f"patch temperature bounds must be finite with low < high, got {self.bounds}")
