@@ -84,19 +84,29 @@ def cyclic_initial(system, grid: ThermalGrid, melt_temp: float, boundary_temps, 
     return T0, cycles, change
 
 
+def read_npz(source, what: str, option: str, expected: str):
+    """The arrays of an NPZ file as a dict; a dict is passed through.
+
+    ``what`` names the file in messages ("the initial field"), ``option`` the
+    command-line option that gave it, ``expected`` what it should hold.
+    """
+    if not (isinstance(source, (str, bytes)) or hasattr(source, "__fspath__")):
+        return source
+    try:
+        with np.load(source) as data:
+            return {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise InputError(f"{what} {os.fspath(source)!r} does not exist — check {option}") from None
+    except (ValueError, OSError) as exc:
+        raise InputError(f"cannot read {what} {os.fspath(source)!r} as NPZ ({exc}) — give an NPZ with "
+                         f"{expected}") from None
+
+
 def load_initial_field(source) -> dict:
     """Read a user's initial field: an NPZ path or a dict with ``temperature``
     ((nx, ny, nz) °C), ``origin`` ((3,) mm, the centre of voxel (0, 0, 0)) and
     ``voxel_size`` (mm)."""
-    if isinstance(source, (str, bytes)) or hasattr(source, "__fspath__"):
-        try:
-            with np.load(source) as data:
-                source = {k: data[k] for k in data.files}
-        except FileNotFoundError:
-            raise InputError(f"the initial field {os.fspath(source)!r} does not exist — check --initial") from None
-        except (ValueError, OSError) as exc:
-            raise InputError(f"cannot read the initial field {os.fspath(source)!r} as NPZ ({exc}) — give an NPZ "
-                             "with temperature, origin and voxel_size") from None
+    source = read_npz(source, "the initial field", "--initial", "temperature, origin and voxel_size")
     missing = [k for k in ("temperature", "origin", "voxel_size") if k not in source]
     if missing:
         raise InputError(f"the initial field lacks {', '.join(missing)} — give temperature (a 3D array, °C), "

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import InputError
 from .grid import POLYMER, ThermalGrid, build_grid
-from .initial import cyclic_initial, field_initial, load_initial_field, uniform_initial
+from .initial import cyclic_initial, field_initial, load_initial_field, read_npz, uniform_initial
 
 PRODUCTION_ROUNDS = 10
 PRODUCTION_TOLERANCE = 0.05  # °C, largest patch-temperature move between two rounds
@@ -283,12 +283,7 @@ def evaluate(part, offset, params: ThermalParams | None = None, fields=None, ini
         offset_mesh = offset.mesh
     else:
         offset_mesh = _load_mesh(offset, "the offset")
-    if isinstance(fields, (str, bytes)) or hasattr(fields, "__fspath__"):
-        try:
-            with np.load(fields) as data:
-                fields = {k: data[k] for k in data.files}
-        except FileNotFoundError:
-            raise InputError(f"the fields file {fields!r} does not exist — check --fields") from None
+    fields = read_npz(fields, "the fields file", "--fields", "the arrays of varoffset --fields")
     if not part_mesh.is_watertight:
         raise InputError("the part mesh is not watertight — give a closed part")
     if not offset_mesh.is_watertight:
