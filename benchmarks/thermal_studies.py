@@ -105,7 +105,7 @@ def plot_u(rows, path):
     _finish(fig, ax, "U-shape, section y = 0 (cf. paper Figure 8)", path)
 
 
-def study_rib(cell, patches, iterations, core_voxel, radius, out):
+def study_rib(cell, patches, iterations, core_voxel, radius, out, tag="", initial="uniform"):
     """Section 4.3 / 6.3: conventional, slit and variable offsets of the rib section, optimised Q."""
     from tests.fixtures import rib_section
     from varoffset_core.thermal import ThermalParams, evaluate
@@ -119,17 +119,18 @@ def study_rib(cell, patches, iterations, core_voxel, radius, out):
         t0 = time.perf_counter()
         res = _offset(part, rmap, medial, core_voxel)
         t1 = time.perf_counter()
-        params = ThermalParams(section=(1, 0.0), voxel_size=cell, patches=patches, max_iterations=iterations)
+        params = ThermalParams(section=(1, 0.0), voxel_size=cell, patches=patches, max_iterations=iterations,
+                               initial_state=initial)
         r = evaluate(part, res, params)
         results[name] = r
         row = {"case": name, "radius_map": rmap, "medial_axis": medial, "Q": r.Q, "Q_temperature": r.Q_temperature,
                "Q_morphology": r.Q_morphology, "Q_start": r.history[0]["Q"], "iterations": r.iterations,
                "cells": r.grid.n, "cut_faces": r.grid.cut_faces, "patches": r.problem.P,
                "core_s": round(t1 - t0, 2), "thermal_s": round(time.perf_counter() - t1, 2),
-               "message": r.info["message"], "uncrossed": r.info["uncrossed"]}
+               "message": r.info["message"], "uncrossed": r.info["uncrossed"], "initial": r.info["initial"]}
         rows.append(row)
         print(json.dumps(row), flush=True)
-        plot_section(r, os.path.join(IMAGES, f"thermal_rib_{name}_section.png"),
+        plot_section(r, os.path.join(IMAGES, f"thermal_rib{tag}_{name}_section.png"),
                      title=f"rib section, {name} offset: T at t_c, Q = {r.Q:.4f}")
         with open(out, "w") as fh:
             json.dump(rows, fh, indent=1)
@@ -139,7 +140,7 @@ def study_rib(cell, patches, iterations, core_voxel, radius, out):
     with open(out, "w") as fh:
         json.dump(rows, fh, indent=1)
     print(json.dumps({r["case"]: r.get("decrease_vs_conventional_pct") for r in rows}))
-    _plot_rib_history(results, os.path.join(IMAGES, "thermal_rib_history.png"))
+    _plot_rib_history(results, os.path.join(IMAGES, f"thermal_rib{tag}_history.png"))
     return rows
 
 
@@ -201,9 +202,9 @@ def main(argv=None):
     p.add_argument("--radius", type=float, default=10.0, help="constant offset of the rib cases, mm")
     p.add_argument("--out", default=None)
     p.add_argument("--mold-temp", type=float, default=50.0, help="initial steel temperature (u study), °C")
-    p.add_argument("--tag", default="", help="suffix of the plot's file name (u study)")
+    p.add_argument("--tag", default="", help="suffix of the plots' file names (u and rib studies)")
     p.add_argument("--initial", default="uniform", choices=["uniform", "cyclic", "production"],
-                   help="initial state of the u study (see varoffset-thermal --initial)")
+                   help="initial state of the u and rib studies (see varoffset-thermal --initial)")
     a = p.parse_args(argv)
     out = a.out or f"/tmp/thermal_{a.study}.json"
     os.makedirs(IMAGES, exist_ok=True)
@@ -215,7 +216,8 @@ def main(argv=None):
         study_u(a.walls, a.offsets, a.cell or 0.25, a.patches or 30, a.core_voxel or 1.0, out, a.tag, a.mold_temp,
                 a.initial)
     elif a.study == "rib":
-        study_rib(a.cell or 0.25, a.patches or 100, a.iterations or 40, a.core_voxel or 0.5, a.radius, out)
+        study_rib(a.cell or 0.25, a.patches or 100, a.iterations or 40, a.core_voxel or 0.5, a.radius, out, a.tag,
+                  a.initial)
     else:
         study_rib3d(a.cell or 1.0, a.patches or 100, a.iterations or 10, a.radius, out)
 
