@@ -219,7 +219,7 @@ def main(argv=None):
         study_rib(a.cell or 0.25, a.patches or 100, a.iterations or 40, a.core_voxel or 0.5, a.radius, out, a.tag,
                   a.initial)
     else:
-        study_rib3d(a.cell or 1.0, a.patches or 100, a.iterations or 10, a.radius, out)
+        study_rib3d(a.cell or 1.0, a.patches or 100, a.iterations or 25, a.radius, out)
 
 
 if __name__ == "__main__":
