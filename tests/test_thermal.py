@@ -326,3 +326,12 @@ def test_production_state_is_periodic_at_its_own_optimum(rib_offset):
     assert np.max(np.abs(T[~poly] - problem.T0[~poly])) <= 2 * PRODUCTION_TOLERANCE
     # the steel ran warmer than the 50 °C start: the optimum patches sit above it
     assert info["steel_mean"] > problem.params.mold_temp + 5
+
+
+def test_production_state_warns_when_it_does_not_settle(rib_offset):
+    from varoffset_core.thermal.optimize import ProductionStateWarning
+
+    problem = small_problem(rib_offset, initial_state="production", w_morphology=0.0)
+    with pytest.warns(ProductionStateWarning, match="did not settle in 1 round:"):
+        problem.settle_production(max_rounds=1)
+    assert problem.initial_info["converged"] is False

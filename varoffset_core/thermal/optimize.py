@@ -12,19 +12,24 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 import time
+import warnings
 
 import numpy as np
 
 from ..errors import InputError
 from .grid import POLYMER, ThermalGrid, build_grid
 from .initial import cyclic_initial, field_initial, load_initial_field, read_npz, uniform_initial
-
-PRODUCTION_ROUNDS = 10
-PRODUCTION_TOLERANCE = 0.05  # °C, largest patch-temperature move between two rounds
 from .params import ThermalParams
 from .patches import make_patches
 from .quality import Samples, adjoint_sources, build_samples, quality
 from .solver import System, adjoint, assemble, forward, responses
+
+PRODUCTION_ROUNDS = 10
+PRODUCTION_TOLERANCE = 0.05  # °C, largest patch-temperature move between two rounds
+
+
+class ProductionStateWarning(UserWarning):
+    """The production initial state did not settle within its rounds."""
 
 
 @dataclass
@@ -136,6 +141,11 @@ class Problem:
         -------
         dict
             The least-squares optimum for the final state (as ``least_squares``).
+
+        Warns
+        -----
+        ProductionStateWarning
+            When the rounds run out before the patch temperatures settle.
         """
         u = np.full(self.P, float(self.params.mold_temp))
         for rounds in range(1, max_rounds + 1):
@@ -147,7 +157,13 @@ class Problem:
             self.T0, cycles, _ = cyclic_initial(self.system, self.grid, self.params.melt_temp, u, self.n_tc,
                                                 start=self.T0)
             self.initial_info["cycles"] += cycles
-        self.initial_info.update(rounds=rounds, last_move=moved)
+        converged = moved <= tolerance
+        self.initial_info.update(rounds=rounds, last_move=moved, converged=converged)
+        if not converged:
+            warnings.warn(f"the production state did not settle in {rounds} round{'s' * (rounds != 1)}: the optimum patch temperatures "
+                          f"still moved by {moved:.3g} °C between the last two (they can swing between the bounds "
+                          "when the offset is thick) — the result uses the last state; compare with --initial "
+                          "cyclic", ProductionStateWarning, stacklevel=2)
         self._describe_steel()
         return lsq
 
