@@ -68,7 +68,8 @@ def study_u(walls, offsets, cell, patches, core_voxel, out, tag="", mold_temp=50
                                            (lsq["u"] >= params.bounds[1] - 1e-6))),
                    "surface_T_min": float((problem.samples.surface @ fw.T_tc).min()),
                    "surface_T_max": float((problem.samples.surface @ fw.T_tc).max()),
-                   "initial": problem.initial_info, "core_s": round(t1 - t0, 2), "thermal_s": round(time.perf_counter() - t1, 2)}
+                   "initial": problem.initial_info, "core_s": round(t1 - t0, 2),
+                   "thermal_s": round(time.perf_counter() - t1, 2)}
             rows.append(row)
             print(json.dumps(row), flush=True)
             with open(out, "w") as fh:
@@ -191,6 +192,8 @@ def study_rib3d(cell, patches, iterations, radius, out):
 
 
 def main(argv=None):
+    from varoffset_core.thermal.params import INITIAL_KINDS
+
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("study", choices=["u", "rib", "rib3d", "plot-u"], help="plot-u: redraw the U plot from --out")
     p.add_argument("--cell", type=float, default=None, help="thermal cell, mm (0.25 for u/rib, 1.0 for rib3d)")
@@ -203,7 +206,7 @@ def main(argv=None):
     p.add_argument("--out", default=None)
     p.add_argument("--mold-temp", type=float, default=50.0, help="initial steel temperature (u study), °C")
     p.add_argument("--tag", default="", help="suffix of the plots' file names (u and rib studies)")
-    p.add_argument("--initial", default="uniform", choices=["uniform", "cyclic", "production"],
+    p.add_argument("--initial", default="uniform", choices=INITIAL_KINDS,
                    help="initial state of the u and rib studies (see varoffset-thermal --initial)")
     a = p.parse_args(argv)
     out = a.out or f"/tmp/thermal_{a.study}.json"

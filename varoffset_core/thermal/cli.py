@@ -56,13 +56,14 @@ def main(argv=None) -> int:
     from ..cli import OUTPUT_SUFFIXES, check_output_folder, check_output_path, fail, run_with_errors, \
         show_warnings_as_lines
     from ..errors import MemoryBudgetError
+    from .params import INITIAL_KINDS
 
     args = build_parser().parse_args(argv)
 
     def die(msg):
         fail(msg, prog=PROG)
 
-    initial_file = args.initial if args.initial not in ("uniform", "cyclic", "production") else None
+    initial_file = args.initial if args.initial not in INITIAL_KINDS else None
     for path, what in ((args.part, "PART"), (args.offset, "OFFSET"), (args.fields, "--fields"),
                        (initial_file, "--initial")):
         if path and not os.path.isfile(path):
@@ -130,8 +131,9 @@ def main(argv=None) -> int:
                      **{k: v for k, v in result.info.items() if k in ("cells", "polymer_cells", "boundary_faces",
                                                                     "cut_faces", "surface_faces",
                                                                     "inner_points")}},
-            "simulation": {k: result.info[k] for k in ("initial", "steps_run", "dt_s", "uncrossed", "mean_crossing_time_s",
-                                                       "Q_rate", "Q_time", "evaluations", "message")},
+            "simulation": {k: result.info[k] for k in ("initial", "steps_run", "dt_s", "uncrossed",
+                                                       "mean_crossing_time_s", "Q_rate", "Q_time", "evaluations",
+                                                       "message")},
             "params": {k: v for k, v in params.as_dict().items() if k not in ("polymer", "steel")},
             "materials": {"polymer": params.polymer.__dict__, "steel": params.steel.__dict__},
             "timings_s": timings, "peak_memory_mb": round(peak_memory_mb(), 1), "outputs": outputs,

@@ -25,7 +25,6 @@ import numpy as np
 from ..errors import InputError
 from .grid import POLYMER, ThermalGrid, _trilinear
 
-INITIAL_KINDS = ("uniform", "cyclic", "production")
 CYCLE_TOLERANCE = 0.01  # °C, largest change of the steel from one shot to the next
 MAX_CYCLES = 60
 

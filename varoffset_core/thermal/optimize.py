@@ -156,14 +156,14 @@ class Problem:
                 break
             self.T0, cycles, _ = cyclic_initial(self.system, self.grid, self.params.melt_temp, u, self.n_tc,
                                                 start=self.T0)
-            self.initial_info["cycles"] += cycles
+            self.initial_info["cycles"] = self.initial_info.get("cycles", 0) + cycles
         converged = moved <= tolerance
         self.initial_info.update(rounds=rounds, last_move=moved, converged=converged)
         if not converged:
-            warnings.warn(f"the production state did not settle in {rounds} round{'s' * (rounds != 1)}: the optimum patch temperatures "
-                          f"still moved by {moved:.3g} °C between the last two (they can swing between the bounds "
-                          "when the offset is thick) — the result uses the last state; compare with --initial "
-                          "cyclic", ProductionStateWarning, stacklevel=2)
+            warnings.warn(f"the production state did not settle in {rounds} round{'s' * (rounds != 1)}: the "
+                          f"optimum patch temperatures still moved by {moved:.3g} °C between the last two (they "
+                          "can swing between the bounds when the offset is thick) — the result uses the last "
+                          "state; compare with --initial cyclic", ProductionStateWarning, stacklevel=2)
         self._describe_steel()
         return lsq
 
@@ -334,7 +334,8 @@ def evaluate(part, offset, params: ThermalParams | None = None, fields=None, ini
             "boundary_faces": int(grid.boundary_cell.size), "cut_faces": grid.cut_faces,
             "surface_faces": int(problem.samples.surface_points.shape[0]),
             "inner_points": int(problem.samples.inner_points.shape[0]), "uncrossed": value.uncrossed,
-            "initial": problem.initial_info, "steps_run": fw.steps_run, "dt_s": params.dt, "Q_rate": value.Q_rate, "Q_time": value.Q_time,
+            "initial": problem.initial_info, "steps_run": fw.steps_run, "dt_s": params.dt,
+            "Q_rate": value.Q_rate, "Q_time": value.Q_time,
             "mean_crossing_time_s": float(np.nanmean(value.crossing_time)) if np.isfinite(value.crossing_time).any() else None}
     return ThermalResult(Q=value.Q, Q_temperature=value.Q_temperature, Q_morphology=value.Q_morphology,
                          patch_temperatures=u, surface_points=problem.samples.surface_points,

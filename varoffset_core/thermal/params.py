@@ -16,6 +16,8 @@ import math
 
 from ..errors import ParameterError
 
+INITIAL_KINDS = ("uniform", "cyclic", "production")  # see initial.py; a user's field goes to evaluate(initial=...)
+
 
 @dataclass(frozen=True)
 class Material:
@@ -159,8 +161,8 @@ class ThermalParams:
         if not self.mold_temp < self.transition_temp:
             raise ParameterError(f"temperatures out of order: --mold-temp {self.mold_temp} °C must be below the "
                                  f"transition temperature {self.transition_temp} °C")
-        if self.initial_state not in ("uniform", "cyclic", "production"):
-            raise ParameterError("--initial must be uniform, cyclic, production or an NPZ field, got "
+        if self.initial_state not in INITIAL_KINDS:
+            raise ParameterError(f"--initial must be {', '.join(INITIAL_KINDS)} or an NPZ field, got "
                                  f"{self.initial_state!r}")
         lo, hi = self.bounds
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
