@@ -27,7 +27,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from scipy import ndimage
 
 from .grid import VoxelGrid
@@ -59,45 +59,44 @@ class CutField(NamedTuple):
     inside_regions: int
 
 
-@njit(cache=True)
-def _flood(mask, seeds_on_border, start):
-    """6-connected flood fill of ``mask`` from the border (or from flat index ``start``); returns the reached set."""
-    nx, ny, nz = mask.shape
-    flat = mask.ravel()
-    reached = np.zeros(flat.size, np.bool_)
-    queue = np.empty(flat.size, np.int64)
-    tail = 0
-    if seeds_on_border:
-        for i in range(nx):
-            for j in range(ny):
-                for k in range(nz):
-                    if i == 0 or j == 0 or k == 0 or i == nx - 1 or j == ny - 1 or k == nz - 1:
-                        f = (i * ny + j) * nz + k
-                        if flat[f] and not reached[f]:
-                            reached[f] = True
-                            queue[tail] = f
-                            tail += 1
-    elif start >= 0 and flat[start]:
-        reached[start] = True
-        queue[0] = start
-        tail = 1
-    head = 0
-    sx = ny * nz
-    while head < tail:
-        f = queue[head]
-        head += 1
-        i = f // sx
-        j = (f // nz) % ny
-        k = f % nz
-        for step, ok in ((-sx, i > 0), (sx, i < nx - 1), (-nz, j > 0), (nz, j < ny - 1), (-1, k > 0),
-                         (1, k < nz - 1)):
-            if ok:
-                g = f + step
-                if flat[g] and not reached[g]:
-                    reached[g] = True
-                    queue[tail] = g
-                    tail += 1
-    return reached.reshape(mask.shape), tail
+_SIX_CONNECTED = ndimage.generate_binary_structure(3, 1)
+
+
+def _border_labels(labels: np.ndarray, count: int) -> np.ndarray:
+    """(count + 1,) bool: which labels occur on the grid border (label 0 never counts)."""
+    on_border = np.zeros(count + 1, bool)
+    for axis in range(3):
+        for end in (0, -1):
+            on_border[np.take(labels, end, axis=axis)] = True
+    on_border[0] = False
+    return on_border
+
+
+def trapped_mask(outside: np.ndarray) -> np.ndarray | None:
+    """Outside nodes not 6-connected to the grid border, or None when there are none.
+
+    Parameters
+    ----------
+    outside : (nx, ny, nz) bool
+
+    Returns
+    -------
+    (nx, ny, nz) bool or None
+        None in the common case of one outside region that touches the border.
+
+    Examples
+    --------
+    >>> box = np.ones((5, 5, 5), bool); box[1:4, 1:4, 1:4] = False; box[2, 2, 2] = True
+    >>> int(trapped_mask(box).sum()), trapped_mask(np.ones((3, 3, 3), bool))
+    (1, None)
+    """
+    labels, count = ndimage.label(outside, structure=_SIX_CONNECTED)
+    on_border = _border_labels(labels, count)
+    if on_border[1:].all():
+        return None
+    trapped = ~on_border
+    trapped[0] = False
+    return trapped[labels]
 
 
 def exterior_mask(outside: np.ndarray) -> np.ndarray:
@@ -111,18 +110,13 @@ def exterior_mask(outside: np.ndarray) -> np.ndarray:
     -------
     (nx, ny, nz) bool
     """
-    return _flood(np.ascontiguousarray(outside), True, -1)[0]
+    trapped = trapped_mask(outside)
+    return outside.copy() if trapped is None else outside & ~trapped
 
 
 def count_regions(mask: np.ndarray) -> int:
-    """Number of 6-connected regions of ``mask`` (fast when there is just one)."""
-    flat = np.flatnonzero(mask.ravel()[:])
-    if flat.size == 0:
-        return 0
-    reached, count = _flood(np.ascontiguousarray(mask), False, int(flat[0]))
-    if count == flat.size:
-        return 1
-    return int(ndimage.label(mask)[1])
+    """Number of 6-connected regions of ``mask``."""
+    return int(ndimage.label(mask, structure=_SIX_CONNECTED)[1])
 
 
 @njit(cache=True)
@@ -260,30 +254,55 @@ def cut_offset_field(offset: np.ndarray, medial: np.ndarray | None, voxel_size: 
     CutField
     """
     h = np.float32(voxel_size)
-    field = np.array(offset, dtype=np.float32, copy=True)
-    slit = np.zeros(field.shape, bool) if medial is None else (medial & (field < h * SLIT_VALUE_VOXELS))
-    field[slit] = h * SLIT_VALUE_VOXELS
-    outside = field > 0
-    exterior = exterior_mask(outside)
-    trapped = outside & ~exterior
-    filled = int(trapped.sum())
-    if filled:
-        field[trapped] = np.minimum(np.asarray(offset, dtype=np.float32)[trapped], -h * 0.5)
-        slit &= exterior
+    slit_value = h * np.float32(SLIT_VALUE_VOXELS)
+    offset = np.asarray(offset, dtype=np.float32)
+    field = offset.copy()
+    slit = np.zeros(field.shape, bool) if medial is None else (medial & (field < slit_value))
+    field[slit] = slit_value
+    filled = 0
+    trapped = trapped_mask(field > 0)
+    if trapped is not None:
+        filled = int(trapped.sum())
+        field[trapped] = np.minimum(offset[trapped], -slit_value)
+        slit &= ~trapped
     if slit.any():
-        _well_compose(field, slit, np.asarray(offset, dtype=np.float32), np.asarray(part_sdf, dtype=np.float32),
-                      np.float32(min_fill), h * np.float32(SLIT_VALUE_VOXELS), slit.copy(), bool(slit_steps), 16)
-        outside = field > 0
-        trapped = outside & ~exterior_mask(outside)
-        if trapped.any():
+        _well_compose(field, slit, offset, np.asarray(part_sdf, dtype=np.float32), np.float32(min_fill), slit_value,
+                      slit.copy(), bool(slit_steps), 16)
+        trapped = trapped_mask(field > 0)
+        if trapped is not None:
             filled += int(trapped.sum())
-            field[trapped] = np.minimum(np.asarray(offset, dtype=np.float32)[trapped], -h * 0.5)
+            field[trapped] = np.minimum(offset[trapped], -slit_value)
             slit &= ~trapped
         _raise_slit_neighbours(field, slit, h * np.float32(SLIT_NEIGHBOUR_VOXELS))
     return CutField(field, slit, filled, count_regions(field < 0))
 
 
-def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid):
+@njit(cache=True, parallel=True)
+def _snap_near_zero(field, snap, out):
+    """Copy ``field`` (flat) into ``out`` with values within ``snap`` of zero set to ``snap``; count inside nodes."""
+    inside = 0
+    for f in prange(field.shape[0]):
+        v = field[f]
+        if abs(v) < snap:
+            v = snap
+        out[f] = v
+        if v < 0:
+            inside += 1
+    return inside
+
+
+@njit(cache=True)
+def _signed_volume6(vertices, faces):
+    """Six times the signed volume enclosed by a triangle mesh."""
+    total = 0.0
+    for t in range(faces.shape[0]):
+        a, b, c = vertices[faces[t, 0]], vertices[faces[t, 1]], vertices[faces[t, 2]]
+        total += (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+                  + a[2] * (b[0] * c[1] - b[1] * c[0]))
+    return total
+
+
+def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid, overwrite: bool = False):
     """Zero level set of a field as an outward-oriented mesh in world millimetres.
 
     Parameters
@@ -294,6 +313,8 @@ def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid):
         (or numerically next to) a node, where marching cubes would make
         degenerate, non-manifold triangles and slivers.
     grid : VoxelGrid
+    overwrite : bool
+        Snap ``field`` itself (when C-ordered float32) instead of a copy.
 
     Returns
     -------
@@ -308,21 +329,18 @@ def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid):
     """
     from skimage.measure import marching_cubes
 
-    inside = field < 0
-    if not inside.any() or inside.all():
-        raise RuntimeError("No surface found: the offset field does not change sign on the grid")
     h = grid.voxel_size
     snap = np.float32(NODE_SNAP_VOXELS * h)
-    near = np.abs(field) < snap
-    if near.any():
-        field = field.copy()
-        field[near] = snap
-    verts, faces, _, _ = marching_cubes(field, level=0.0, spacing=(h, h, h), gradient_direction="ascent",
+    field = np.asarray(field, dtype=np.float32)
+    snapped = field if overwrite and field.flags.c_contiguous else np.empty(field.shape, np.float32)
+    inside = _snap_near_zero(field.reshape(-1), snap, snapped.reshape(-1))
+    if inside == 0 or inside == field.size:
+        raise RuntimeError("No surface found: the offset field does not change sign on the grid")
+    verts, faces, _, _ = marching_cubes(snapped, level=0.0, spacing=(h, h, h), gradient_direction="ascent",
                                         method="lewiner", allow_degenerate=False)
+    del snapped
     vertices = verts.astype(np.float64) + grid.origin_array
     faces = faces.astype(np.int64)
-    tri = vertices[faces]
-    signed = np.einsum("ij,ij->", tri[:, 0] - tri[0, 0], np.cross(tri[:, 1] - tri[0, 0], tri[:, 2] - tri[0, 0]))
-    if signed < 0:
-        faces = faces[:, ::-1].copy()
+    if _signed_volume6(vertices, faces) < 0:
+        faces = np.ascontiguousarray(faces[:, ::-1])
     return vertices, faces

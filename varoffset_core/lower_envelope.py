@@ -126,7 +126,7 @@ def _line_pass(line_a, line_b, pos, val, lab, starts, n, values, labels):
             labels[a, b, x] = out_lab[x]
 
 
-def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, dtype=np.float32):
+def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, dtype=np.float32, out=None):
     """First pass for parabolas whose vertices lie on grid lines, between nodes.
 
     Parameters
@@ -144,22 +144,29 @@ def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, 
         Vertex heights (for spheres ``-r²`` in voxel units²).
     labels : (m,) int
         Labels carried along.
+    dtype : numpy dtype
+        Of the returned values (when ``out`` is not given).
+    out : (values, labels) pair of C-ordered arrays of ``shape``, optional
+        Buffers to fill instead of allocating (a spent pair can be reused).
 
     Returns
     -------
-    values : (nx, ny, nz) ndarray of ``dtype``
+    values : (nx, ny, nz) C-ordered ndarray of ``dtype``
         ``min_k (x - p_k)² + f_k`` on lines that hold parabolas, ``inf`` elsewhere.
-    labels : (nx, ny, nz) int32
+    labels : (nx, ny, nz) C-ordered int32
         Label of the minimising parabola, -1 where none.
     """
     shape = tuple(int(s) for s in shape)
+    if out is None:
+        out_values, out_labels = np.empty(shape, dtype=dtype), np.empty(shape, dtype=np.int32)
+    else:
+        out_values, out_labels = out
+    _fill_empty(out_values.reshape(-1), out_labels.reshape(-1))
     others = [a for a in range(3) if a != axis]
-    view_shape = (shape[others[0]], shape[others[1]], shape[axis])
-    out_values = np.full(view_shape, np.inf, dtype=dtype)
-    out_labels = np.full(view_shape, -1, dtype=np.int32)
+    view_values, view_labels = out_values.transpose(others + [axis]), out_labels.transpose(others + [axis])
     line_index = np.asarray(line_index, dtype=np.int64).reshape(-1, 2)
     if line_index.shape[0]:
-        key = line_index[:, 0] * view_shape[1] + line_index[:, 1]
+        key = line_index[:, 0] * shape[others[1]] + line_index[:, 1]
         order = np.lexsort((np.asarray(positions), key))
         key = key[order]
         starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1], True])
@@ -167,9 +174,24 @@ def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, 
                    np.ascontiguousarray(np.asarray(positions, dtype=np.float64)[order]),
                    np.ascontiguousarray(np.asarray(values, dtype=np.float64)[order]),
                    np.ascontiguousarray(np.asarray(labels, dtype=np.int64)[order]),
-                   starts.astype(np.int64), view_shape[2], out_values, out_labels)
-    inverse = np.argsort(others + [axis])
-    return out_values.transpose(inverse), out_labels.transpose(inverse)
+                   starts.astype(np.int64), shape[axis], view_values, view_labels)
+    return out_values, out_labels
+
+
+@njit(cache=True, parallel=True)
+def _fill_empty(values, labels):
+    for f in prange(values.shape[0]):
+        values[f] = np.inf
+        labels[f] = -1
+
+
+@njit(cache=True, parallel=True)
+def minimum_into(values, labels, other_values, other_labels):
+    """Where ``other_values < values``, take the other value and label (flat C-ordered arrays, in place)."""
+    for f in prange(values.shape[0]):
+        if other_values[f] < values[f]:
+            values[f] = other_values[f]
+            labels[f] = other_labels[f]
 
 
 @njit(cache=True, parallel=True)

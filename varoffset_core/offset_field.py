@@ -19,14 +19,8 @@ import numpy as np
 from numba import njit, prange
 
 from .grid import VoxelGrid
-from .lower_envelope import parabolas_on_lines, transform_axis
+from .lower_envelope import minimum_into, parabolas_on_lines, transform_axis
 from .progress import report
-
-
-def _minimum_into(values, labels, other_values, other_labels):
-    take = other_values < values
-    values[take] = other_values[take]
-    labels[take] = other_labels[take]
 
 
 @njit(cache=True, parallel=True)
@@ -80,21 +74,22 @@ def sphere_union_field(grid: VoxelGrid, samples, radii, progress=None) -> np.nda
     index = np.arange(len(samples), dtype=np.int64)
     position = (samples.points - grid.origin_array) / h
 
-    def first_pass(axis):
+    def first_pass(axis, out=None):
         sel = samples.axis == axis
-        return parabolas_on_lines(shape, axis, samples.line[sel], position[sel, axis], power[sel], index[sel])
+        return parabolas_on_lines(shape, axis, samples.line[sel], position[sel, axis], power[sel], index[sel],
+                                  out=out)
 
     values, labels = first_pass(0)
     transform_axis(values, labels, 1)
     other_values, other_labels = first_pass(1)
     transform_axis(other_values, other_labels, 0)
-    _minimum_into(values, labels, other_values, other_labels)
+    minimum_into(values.reshape(-1), labels.reshape(-1), other_values.reshape(-1), other_labels.reshape(-1))
     report(progress, "offset_field", 0.4)
-    other_values, other_labels = first_pass(2)
+    other_values, other_labels = first_pass(2, out=(other_values, other_labels))
     transform_axis(other_values, other_labels, 0)
     transform_axis(other_values, other_labels, 1)
     transform_axis(values, labels, 2)
-    _minimum_into(values, labels, other_values, other_labels)
+    minimum_into(values.reshape(-1), labels.reshape(-1), other_values.reshape(-1), other_labels.reshape(-1))
     del other_values, other_labels
     report(progress, "offset_field", 0.8)
     field = values

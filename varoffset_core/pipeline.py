@@ -203,7 +203,7 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     report(progress, "isosurface", 0.0)
     cut = cut_offset_field(offset, medial, h, part_sdf=part_sdf, min_fill=min_distance - h,
                            slit_steps=params.stair_connect)
-    vertices, faces = marching_cubes_mesh(cut.field, grid)
+    vertices, faces = marching_cubes_mesh(cut.field, grid, overwrite=True)
     report(progress, "isosurface", 1.0)
     lap("isosurface")
 
