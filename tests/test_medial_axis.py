@@ -63,3 +63,43 @@ def test_clamp_keeps_the_cut_away_from_the_part():
     d = np.minimum(x, y) + 12.0
     mask = outer_medial_axis(d.astype(np.float32), H, -0.5, 2.0)
     assert mask.any() and d[mask].min() >= 2.0 - H
+
+
+def test_outer_medial_axis_equals_its_stages_composed():
+    """The fused, cropped kernels give exactly the documented composition of the public stages."""
+    x, y, z = _grid(45)
+
+    def box(lo, hi):
+        q = np.maximum(np.stack([lo[i] - c for i, c in enumerate((x, y, z))]),
+                       np.stack([c - hi[i] for i, c in enumerate((x, y, z))]))
+        outside = np.linalg.norm(np.maximum(q, 0.0), axis=0)
+        return outside + np.minimum(q.max(axis=0), 0.0)
+
+    big = 99.0
+    d = np.minimum.reduce([box((-big, -big, -big), (-7.0, big, big)), box((-big, -big, -big), (big, -7.0, 6.0)),
+                           box((2.0, -big, -big), (3.5, 5.0, big)), box((-3.0, -3.0, -3.0), (-1.0, 4.0, 3.0))])
+    d = d.astype(np.float32)
+    cross = ndimage.generate_binary_structure(3, 1)
+    for threshold, closing, clamp in ((-0.5, 3, 2.0), (-0.3, 2, 1.2), (-0.8, 0, 1.0)):
+        expected = ridge_voxels(outside_laplacian(d, H), threshold) & (d > 0)
+        if closing:
+            expected = ndimage.binary_dilation(expected, cross, iterations=closing)
+            expected = ndimage.binary_erosion(expected, cross, iterations=closing, border_value=1)
+        expected &= d >= clamp
+        stair_connect(expected, d, clamp - H)
+        got = outer_medial_axis(d, H, threshold, clamp, closing_iterations=closing)
+        assert expected.sum() > 50
+        assert np.array_equal(got, expected)
+
+
+def test_close_cross_matches_scipy_closing_with_a_set_border():
+    from varoffset_core.medial_axis import close_cross
+
+    rng = np.random.default_rng(3)
+    cross = ndimage.generate_binary_structure(3, 1)
+    mask = rng.random((23, 17, 19)) < 0.1
+    mask[0, :, :] = True
+    for iterations in (1, 3):
+        expected = ndimage.binary_erosion(ndimage.binary_dilation(mask, cross, iterations=iterations), cross,
+                                          iterations=iterations, border_value=1)
+        assert np.array_equal(close_cross(mask, iterations), expected)

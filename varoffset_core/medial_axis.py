@@ -26,8 +26,7 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
-from scipy import ndimage
+from numba import njit, prange
 
 
 def outside_laplacian(sdf: np.ndarray, voxel_size: float) -> np.ndarray:
@@ -101,6 +100,110 @@ def ridge_voxels(lap: np.ndarray, threshold: float) -> np.ndarray:
         beside[tuple(lo)] |= strong[tuple(hi)]
         beside[tuple(hi)] |= strong[tuple(lo)]
     return strong | (beside & (lap < 0.5 * threshold))
+
+
+@njit(cache=True, inline="always")
+def _laplacian_at(d, i, j, k, h):
+    """The seven-point Laplacian of ``d / h`` at an interior node, in float32 like ``outside_laplacian``."""
+    total = np.float32(0.0)
+    total += d[i - 1, j, k] / h + d[i + 1, j, k] / h
+    total += d[i, j - 1, k] / h + d[i, j + 1, k] / h
+    total += d[i, j, k - 1] / h + d[i, j, k + 1] / h
+    return total - np.float32(6.0) * (d[i, j, k] / h)
+
+
+@njit(cache=True, parallel=True)
+def _ridge_outside(sdf, h, threshold, out):
+    """``ridge_voxels(outside_laplacian(sdf)) & (sdf > 0)`` in one pass, without the Laplacian grid."""
+    nx, ny, nz = sdf.shape
+    half = np.float32(0.5) * threshold
+    for i in prange(nx):
+        for j in range(ny):
+            for k in range(nz):
+                out[i, j, k] = False
+                if i == 0 or j == 0 or k == 0 or i == nx - 1 or j == ny - 1 or k == nz - 1:
+                    continue
+                if not sdf[i, j, k] > 0:
+                    continue
+                lap = _laplacian_at(sdf, i, j, k, h)
+                if lap < threshold:
+                    out[i, j, k] = True
+                    continue
+                if not lap < half:
+                    continue
+                found = False
+                for di, dj, dk in ((-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1)):
+                    a, b, c = i + di, j + dj, k + dk
+                    if a == 0 or b == 0 or c == 0 or a == nx - 1 or b == ny - 1 or c == nz - 1:
+                        continue
+                    if _laplacian_at(sdf, a, b, c, h) < threshold:
+                        found = True
+                        break
+                out[i, j, k] = found
+
+
+@njit(cache=True, parallel=True)
+def _grow6(src, dst, erode):
+    """One step of 6-connected dilation (or, with ``erode``, erosion with everything beyond the border set)."""
+    nx, ny, nz = src.shape
+    for i in prange(nx):
+        for j in range(ny):
+            for k in range(nz):
+                v = src[i, j, k]
+                if v != erode:
+                    dst[i, j, k] = v
+                    continue
+                flip = False
+                for di, dj, dk in ((-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1)):
+                    a, b, c = i + di, j + dj, k + dk
+                    if a < 0 or b < 0 or c < 0 or a >= nx or b >= ny or c >= nz:
+                        continue
+                    if src[a, b, c] != erode:
+                        flip = True
+                        break
+                dst[i, j, k] = (not v) if flip else v
+
+
+def close_cross(mask: np.ndarray, iterations: int) -> np.ndarray:
+    """Morphological closing with the 6-connected cross: ``iterations`` dilations, then as many erosions.
+
+    The same as ``ndimage.binary_erosion(ndimage.binary_dilation(mask, cross, iterations), cross,
+    iterations, border_value=1)``, in parallel passes.
+
+    Parameters
+    ----------
+    mask : (nx, ny, nz) bool
+    iterations : int
+
+    Returns
+    -------
+    (nx, ny, nz) bool
+
+    Examples
+    --------
+    >>> m = np.zeros((7, 7, 1), bool); m[1:6, 1:6] = True; m[3, 3] = False
+    >>> bool(close_cross(m, 1)[3, 3, 0])
+    True
+    """
+    src = np.ascontiguousarray(mask, dtype=bool).copy()
+    dst = np.empty_like(src)
+    for erode in (False, True):
+        for _ in range(iterations):
+            _grow6(src, dst, erode)
+            src, dst = dst, src
+    return src
+
+
+def _bounding_slices(mask: np.ndarray, margin: int):
+    """Slices of the bounding box of ``mask``'s True voxels grown by ``margin`` (clipped), or None if empty."""
+    slices = []
+    for axis in range(3):
+        others = tuple(a for a in range(3) if a != axis)
+        present = np.flatnonzero(mask.any(axis=others))
+        if present.size == 0:
+            return None
+        slices.append(slice(max(int(present[0]) - margin, 0), min(int(present[-1]) + margin + 1, mask.shape[axis])))
+    return tuple(slices)
 
 
 @njit(cache=True)
@@ -228,12 +331,14 @@ def outer_medial_axis(sdf: np.ndarray, voxel_size: float, threshold: float = -0.
     -------
     (nx, ny, nz) bool
     """
-    mask = ridge_voxels(outside_laplacian(sdf, voxel_size), threshold) & (sdf > 0)
-    if closing_iterations > 0:
-        cross = ndimage.generate_binary_structure(3, 1)
-        mask = ndimage.binary_dilation(mask, cross, iterations=closing_iterations)
-        mask = ndimage.binary_erosion(mask, cross, iterations=closing_iterations, border_value=1)
+    sdf = np.ascontiguousarray(sdf, dtype=np.float32)
+    mask = np.empty(sdf.shape, bool)
+    _ridge_outside(sdf, np.float32(voxel_size), np.float32(threshold), mask)
+    box = _bounding_slices(mask, closing_iterations + 1) if closing_iterations > 0 else None
+    if box is not None:
+        mask[box] = close_cross(mask[box], closing_iterations)
     mask &= sdf >= min_distance
-    if connect_stairs:
-        stair_connect(mask, sdf, min_distance - voxel_size)
+    box = _bounding_slices(mask, 1)
+    if connect_stairs and box is not None:
+        stair_connect(mask[box], sdf[box], min_distance - voxel_size)
     return mask
