@@ -161,6 +161,9 @@ def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, 
         out_values, out_labels = np.empty(shape, dtype=dtype), np.empty(shape, dtype=np.int32)
     else:
         out_values, out_labels = out
+        if not (out_values.flags.c_contiguous and out_labels.flags.c_contiguous and out_values.shape == shape
+                and out_labels.shape == shape and out_labels.dtype == np.int32):
+            raise ValueError(f"out must be two C-ordered arrays of shape {shape} (values, int32 labels)")
     _fill_empty(out_values.reshape(-1), out_labels.reshape(-1))
     others = [a for a in range(3) if a != axis]
     view_values, view_labels = out_values.transpose(others + [axis]), out_labels.transpose(others + [axis])
