@@ -129,21 +129,25 @@ def ray_lengths(caster: RayCaster, face_normals, origins, directions, step: floa
     travelled = np.zeros(k)
     depth = np.ones(k, np.int64)
     active = np.arange(k)
-    start = np.asarray(origins, dtype=np.float64)
+    position = np.asarray(origins, dtype=np.float64)
     dirs = np.asarray(directions, dtype=np.float64)
     for _ in range(MAX_CROSSINGS):
         if active.size == 0:
             break
-        dist, face = caster.first_hits(start[active], dirs[active])
+        dist, face = caster.first_hits(position, dirs)
         hit = face >= 0
-        active, dist, face = active[hit], dist[hit], face[hit]
-        exiting = np.einsum("ij,ij->i", dirs[active], face_normals[face]) > 0.0
+        if not hit.all():
+            active, dist, face, position, dirs = active[hit], dist[hit], face[hit], position[hit], dirs[hit]
+        exiting = np.einsum("ij,ij->i", dirs, face_normals[face]) > 0.0
         depth[active] += np.where(exiting, -1, 1)
         travelled[active] += dist
         done = depth[active] <= 0
         length[active[done]] = travelled[active[done]]
-        active = active[~done]
-        start[active] = start[active] + (dist[~done] + step)[:, None] * dirs[active]
+        going = ~done
+        if not going.any():
+            break
+        active, dirs = active[going], dirs[going]
+        position = position[going] + (dist[going] + step)[:, None] * dirs
         travelled[active] += step
     return length
 
