@@ -203,17 +203,22 @@ def _seed_arrays(labels, values):
         values[f] = 0.0 if labels[f] >= 0 else np.inf
 
 
-def nearest_seed_label(seed_labels: np.ndarray) -> np.ndarray:
+def nearest_seed_label(seed_labels: np.ndarray, overwrite: bool = False, return_work: bool = False):
     """The label of the nearest seed (Euclidean, voxel metric) for every node.
 
     Parameters
     ----------
     seed_labels : (nx, ny, nz) int32
         A label at the seeds, -1 elsewhere; at least one seed.
+    overwrite : bool
+        Transform ``seed_labels`` itself (C-ordered int32) instead of a copy.
+    return_work : bool
+        Also return the (nx, ny, nz) float32 work array (squared distances in
+        voxel units²), for the caller to reuse as a buffer.
 
     Returns
     -------
-    (nx, ny, nz) int32
+    (nx, ny, nz) int32, or (labels, work) with ``return_work``
 
     Examples
     --------
@@ -221,12 +226,13 @@ def nearest_seed_label(seed_labels: np.ndarray) -> np.ndarray:
     >>> nearest_seed_label(s).ravel()
     array([7, 7, 7], dtype=int32)
     """
-    labels = np.array(seed_labels, dtype=np.int32, copy=True)
+    usable = overwrite and seed_labels.dtype == np.int32 and seed_labels.flags.c_contiguous
+    labels = seed_labels if usable else np.array(seed_labels, dtype=np.int32, copy=True)
     values = np.empty(labels.shape, np.float32)
     _seed_arrays(labels.ravel(), values.ravel())
     for axis in (2, 1, 0):
         transform_axis(values, labels, axis)
-    return labels
+    return (labels, values) if return_work else labels
 
 
 def nearest_seed(seeds: np.ndarray) -> np.ndarray:

@@ -315,9 +315,12 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
             grid, band_mask, regions, region_sign, mixed, tree_cache)
     report(progress, stage, 0.7)
 
-    tri_grid = nearest_seed_label(tri_of.reshape(grid.shape)).ravel()
+    tri_grid, work = nearest_seed_label(tri_of.reshape(grid.shape), overwrite=True, return_work=True)
+    tri_grid = tri_grid.ravel()
     del tri_of
-    sdf = _distance_to_labels(tri_grid, tris, grid.origin_array, h, shape)
+    sdf = work.ravel()
+    _distance_to_labels(tri_grid, tris, grid.origin_array, h, shape, sdf)
+    del work
     spare_tri = np.empty_like(tri_grid)
     spare_dist = np.empty_like(sdf)
     for _ in range(REFINE_SWEEPS):
@@ -379,10 +382,9 @@ def _triangle_distance_sq(px, py, pz, tri):
 
 
 @njit(cache=True, parallel=True)
-def _distance_to_labels(tri_grid, tris, origin, h, shape):
-    """Distance from every node to the triangle it is labelled with, (n,) float32, mm."""
+def _distance_to_labels(tri_grid, tris, origin, h, shape, out):
+    """Distance from every node to the triangle it is labelled with, into ``out`` ((n,) float32, mm)."""
     n = tri_grid.shape[0]
-    out = np.empty(n, np.float32)
     ny = shape[1]
     nz = shape[2]
     for f in prange(n):
@@ -391,7 +393,6 @@ def _distance_to_labels(tri_grid, tris, origin, h, shape):
         k = f % nz
         out[f] = np.sqrt(_triangle_distance_sq(origin[0] + h * i, origin[1] + h * j, origin[2] + h * k,
                                                tris[tri_grid[f]]))
-    return out
 
 
 @njit(cache=True, parallel=True)
