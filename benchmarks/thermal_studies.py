@@ -11,6 +11,9 @@ Usage::
 
     python benchmarks/thermal_studies.py u   [--cell 0.25] [--walls 1 2 3 4 5 6] [--offsets 6 9 12 15]
     python benchmarks/thermal_studies.py rib [--cell 0.25]
+    (u and rib also take --initial uniform|cyclic|production and --tag SUFFIX for the plots' names;
+    in production the temperature-term optimum is over the exact periodic state, see
+    optimize.Problem.settle_production)
     python benchmarks/thermal_studies.py rib3d [--cell 1.0] [--iterations N]
 
 Each writes a JSON of its figures to ``--out`` (default /tmp/thermal_<study>.json) and its plot to
@@ -103,7 +106,9 @@ def plot_u(rows, path):
         ax.semilogy([r["offset"] for r in rs], q / q.max(), marker="o", label=f"wall {wall:g} mm")
     ax.set_xlabel("constant offset thickness (mm)")
     ax.set_ylabel("temperature term at its optimum / max over offsets")
-    _finish(fig, ax, "U-shape, section y = 0 (cf. paper Figure 8)", path)
+    kinds = {r.get("initial", {}).get("kind", "uniform") for r in rows}
+    state = f", {kinds.pop()} initial state" if len(kinds) == 1 else ""
+    _finish(fig, ax, f"U-shape, section y = 0{state} (cf. paper Figure 8)", path)
 
 
 def study_rib(cell, patches, iterations, core_voxel, radius, out, tag="", initial="uniform"):

@@ -307,31 +307,73 @@ def test_cli_initial_options(rib_files, tmp_path, capsys):
         assert len(lines) == 1 and words in lines[0], lines
 
 
-def test_production_state_is_periodic_at_its_own_optimum(rib_offset):
-    from varoffset_core.thermal.optimize import PRODUCTION_TOLERANCE
+def test_production_optimum_is_exact(rib_offset):
+    from varoffset_core.thermal.initial import cyclic_initial
 
     problem = small_problem(rib_offset, initial_state="production", w_morphology=0.0)
     lsq = problem.settle_production()
     info = problem.initial_info
-    assert info["rounds"] >= 2 and info["last_move"] <= PRODUCTION_TOLERANCE
-    # the returned optimum is the one of the final state
-    again = problem.least_squares()
-    assert np.allclose(again["u"], lsq["u"], atol=1e-8)
-    # and one shot at that optimum gives the steel back (to the patch and cycle tolerances)
+    assert info["converged"] and info["shots"] >= 2 and info["change_per_shot_at_optimum"] < 0.01
+    u = lsq["u"]
     poly = problem.grid.material_of_active() == POLYMER
-    Bu = problem.system.B @ lsq["u"]
-    T = problem.T0
-    for _ in range(problem.n_tc):
-        T = problem.system.step(T, Bu)
-    assert np.max(np.abs(T[~poly] - problem.T0[~poly])) <= 2 * PRODUCTION_TOLERANCE
-    # the steel ran warmer than the 50 °C start: the optimum patches sit above it
-    assert info["steel_mean"] > problem.params.mold_temp + 5
+    assert np.all(problem.T0[poly] == problem.params.melt_temp) and info["steel_mean"] > problem.params.mold_temp + 5
+
+    def periodic(v):
+        """The periodic state at v by plain repeated shots (independent of the affine solve)."""
+        return cyclic_initial(problem.system, problem.grid, problem.params.melt_temp, v, problem.n_tc,
+                              tolerance=1e-7, max_cycles=500)[0]
+
+    # the affine periodic state at the optimum is the one repeated shots reach, and its forward run scores
+    # what the least squares predicted
+    T0 = periodic(u)
+    assert np.max(np.abs(T0 - problem.T0)) < 0.01
+    problem.T0 = T0
+    assert problem.run(u)[1].Q_temperature == pytest.approx(lsq["Q_temperature"], rel=1e-4)
+    # a fixed point of the alternation too: the least squares from that state keeps the patches
+    again = problem.least_squares()
+    assert np.max(np.abs(again["u"] - u)) < 0.05
+    # optimal over the periodic state: moving one patch (with the state following it) only makes it worse
+    for k in np.argsort(np.abs(u - np.mean(problem.params.bounds)))[:3]:
+        for du in (-1.0, 1.0):
+            v = u.copy()
+            v[k] += du
+            problem.T0 = periodic(v)
+            assert problem.run(v)[1].Q_temperature > lsq["Q_temperature"]
+    # and no worse than the alternating method where that one settles
+    alternating = small_problem(rib_offset, initial_state="production", w_morphology=0.0)
+    alt = alternating.settle_production(method="alternate")
+    assert alternating.initial_info["converged"]
+    assert lsq["Q_temperature"] <= alt["Q_temperature"] * (1 + 1e-6)
+    assert np.max(np.abs(alt["u"] - u)) < 0.05
 
 
 def test_production_state_warns_when_it_does_not_settle(rib_offset):
     from varoffset_core.thermal.optimize import ProductionStateWarning
 
     problem = small_problem(rib_offset, initial_state="production", w_morphology=0.0)
-    with pytest.warns(ProductionStateWarning, match="did not settle in 1 round:"):
-        problem.settle_production(max_rounds=1)
+    with pytest.warns(ProductionStateWarning, match="did not settle in 1 shot:"):
+        problem.settle_production(max_shots=1)
     assert problem.initial_info["converged"] is False
+    with pytest.warns(ProductionStateWarning, match="did not settle in 1 round:"):
+        problem.settle_production(method="alternate", max_rounds=1)
+    assert problem.initial_info["converged"] is False
+
+
+def test_adjoint_gradient_through_the_production_state(rib_offset):
+    # the full Q with the initial state following u (the periodic production state, affine in u)
+    problem = small_problem(rib_offset, initial_state="production")
+    problem.settle_production()
+    problem.follow_state = True
+    u = 40 + 30 * np.random.default_rng(2).random(problem.P)
+    value, grad, fw = problem.value_and_gradient(u)
+    assert value.Q_morphology > 0 and value.uncrossed == 0
+    step = 1e-3  # °C
+    fd = np.array([(problem.run(u + step * e)[1].Q - problem.run(u - step * e)[1].Q) / (2 * step)
+                   for e in np.eye(problem.P)])
+    rel = np.max(np.abs(fd - grad)) / np.max(np.abs(grad))
+    assert rel < 1e-4, rel
+    # and the state's share of it is not negligible: the fixed-state gradient misses it
+    problem.follow_state = False
+    problem.T0 = problem.affine.state(u)
+    fixed = problem.value_and_gradient(u)[1]
+    assert np.max(np.abs(fixed - grad)) > 1e-2 * np.max(np.abs(grad))

@@ -10,7 +10,9 @@ Four kinds:
   time), until the steel repeats to a tolerance;
 * ``production``: the same periodic state, but with the design boundary at the
   optimised patch temperatures themselves — the mold running at its own
-  optimum (``optimize.Problem.settle_production``);
+  optimum (``optimize.Problem.settle_production``). The periodic state is
+  affine in the patch temperatures (``periodic_affine``), so the optimum of
+  the temperature term over it is one bounded least-squares problem;
 * a field given by the user on a regular grid (origin, voxel size, the same
   convention as the core's ``--fields``), sampled trilinearly at the cell
   centres.
@@ -18,7 +20,9 @@ Four kinds:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import os
+import time
 
 import numpy as np
 
@@ -27,6 +31,8 @@ from .grid import POLYMER, ThermalGrid, _trilinear
 
 CYCLE_TOLERANCE = 0.01  # °C, largest change of the steel from one shot to the next
 MAX_CYCLES = 60
+AFFINE_TOLERANCE = 1e-4  # °C per °C, largest change per shot of a column of the affine periodic state
+AFFINE_MAX_SHOTS = 60
 
 
 def uniform_initial(grid: ThermalGrid, melt_temp: float, mold_temp: float) -> np.ndarray:
@@ -81,6 +87,143 @@ def cyclic_initial(system, grid: ThermalGrid, melt_temp: float, boundary_temps, 
         T0 = following
         cycles += 1
     return T0, cycles, change
+
+
+def _one_blas_thread():
+    """A context with BLAS on one thread (SuperLU's multi-right-hand-side solve calls BLAS, whose threads
+    fight over a shared machine: 52 ms per column with two threads against 9.7 ms with one, measured
+    with another job running); a null context without threadpoolctl."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # not a dependency
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def _shot(system, X, F, n_tc):
+    """``n_tc`` implicit Euler steps of the (n, m) states X with the (n, m) forcing F (or None).
+
+    All columns in one multi-right-hand-side solve per step (2D U-shape section, 64k cells, 31 columns,
+    BLAS on one thread: 9.7 ms per column against 19 ms column by column)."""
+    X = np.asfortranarray(X)
+    with _one_blas_thread():
+        for _ in range(n_tc):
+            rhs = system.capacity[:, None] * X
+            if F is not None:
+                rhs += F
+            X = system.lu.solve(np.asfortranarray(rhs))
+    return X
+
+
+@dataclass
+class AffinePeriodic:
+    """The periodic start-of-shot state as an affine function of the patch temperatures u.
+
+    ``Z[:, 0] + Z[:, 1:] @ u`` is the state at the start of a shot (°C) when every shot runs with the
+    patches at u and starts with the polymer at the melt temperature; ``observed[:, 0] + observed[:,
+    1:] @ u`` is ``observe`` applied to the state at t_c of that shot.
+
+    Attributes
+    ----------
+    Z : (n, P+1) float
+    observed : (m, P+1) float
+    shots : int
+        Block shots simulated (all P+1 columns at once): the right-hand side and one per iteration.
+    residual : float
+        Largest change per shot of a column in the last iteration, °C per °C (the first column, at
+        the melt temperature, divided by it).
+    converged : bool
+        ``residual <= tolerance``.
+    seconds : float
+    """
+
+    Z: np.ndarray
+    observed: np.ndarray
+    shots: int
+    residual: float
+    converged: bool
+    seconds: float
+
+    def state(self, u) -> np.ndarray:
+        """The periodic start-of-shot state at patch temperatures u, (n,) °C."""
+        return self.Z[:, 0] + self.Z[:, 1:] @ np.asarray(u, dtype=np.float64)
+
+
+def periodic_affine(system, grid: ThermalGrid, melt_temp: float, n_tc: int, observe,
+                    tolerance: float = AFFINE_TOLERANCE, max_shots: int = AFFINE_MAX_SHOTS) -> AffinePeriodic:
+    """The periodic state of repeated shots, affine in the patch temperatures, by conjugate gradients.
+
+    With the steel state z at the start of a shot, one shot maps it to ``M z + b(u)``: M is the steel
+    block of the n_tc-step propagator ``A = ((C + K)^-1 C)^n_tc`` (the polymer is reset to the melt
+    temperature at each start), b(u) the steel at t_c of a shot from steel at 0 °C, the polymer at
+    the melt temperature and the patches at u; b is affine in u. The periodic state solves
+    ``(I - M) z = b``, one right-hand side for the melt (u = 0) and one per unit patch temperature
+    (polymer reset to 0), P+1 columns. A is self-adjoint in the inner product of the heat capacities
+    C (``C (C+K)^-1 C`` is symmetric) with eigenvalues in (0, 1), and so is its steel block M: ``I -
+    M`` is positive definite in that inner product, and conjugate gradients (one per column, one shot
+    of all columns per iteration) solve it. The CG residual is ``b + M z - z``, the change of the
+    state over one shot, which is the stopping test.
+
+    Parameters
+    ----------
+    system : solver.System
+    grid : ThermalGrid
+    melt_temp : float, °C
+    n_tc : int
+        Steps per shot.
+    observe : (m, n) sparse
+        What to observe at t_c (the part-surface interpolation).
+    tolerance : float, °C per °C
+    max_shots : int
+
+    Returns
+    -------
+    AffinePeriodic
+    """
+    started = time.perf_counter()
+    poly = grid.material_of_active() == POLYMER
+    steel = ~poly
+    n, P = system.n, system.B.shape[1]
+    X = np.zeros((n, P + 1))
+    X[poly, 0] = melt_temp
+    F = np.zeros((n, P + 1))
+    F[:, 1:] = system.B.toarray()
+    T = _shot(system, X, F, n_tc)
+    del X
+    observed = np.asarray(observe @ T)
+    b = T[steel]
+    del T, F
+    scale = np.ones(P + 1)
+    scale[0] = max(abs(melt_temp), 1.0)
+    w = system.capacity[steel][:, None]
+    z = np.zeros_like(b)
+    r = b
+    p = r.copy()
+    rr = np.sum(w * r * r, axis=0)
+    shots, residual = 1, float(np.max(np.abs(r) / scale))
+    full = np.zeros((n, P + 1))
+    while residual > tolerance and shots < max_shots:
+        full[steel] = p
+        Ap = _shot(system, full, None, n_tc)
+        q = p - Ap[steel]
+        pq = np.sum(w * p * q, axis=0)
+        alpha = np.divide(rr, pq, out=np.zeros_like(rr), where=pq > 0)
+        z += alpha * p
+        r = r - alpha * q
+        observed += np.asarray(observe @ Ap) * alpha
+        shots += 1
+        residual = float(np.max(np.abs(r) / scale))
+        rr_new = np.sum(w * r * r, axis=0)
+        beta = np.divide(rr_new, rr, out=np.zeros_like(rr), where=rr > 0)
+        p = r + beta * p
+        rr = rr_new
+    Z = np.zeros((n, P + 1))
+    Z[poly, 0] = melt_temp
+    Z[steel] = z
+    return AffinePeriodic(Z=Z, observed=observed, shots=shots, residual=residual, converged=residual <= tolerance,
+                          seconds=time.perf_counter() - started)
 
 
 def read_npz(source, what: str, option: str, expected: str):

@@ -18,18 +18,20 @@ import numpy as np
 
 from ..errors import InputError
 from .grid import POLYMER, ThermalGrid, build_grid
-from .initial import cyclic_initial, field_initial, load_initial_field, read_npz, uniform_initial
+from .initial import (AFFINE_MAX_SHOTS, AFFINE_TOLERANCE, cyclic_initial, field_initial, load_initial_field,
+                      periodic_affine, read_npz, uniform_initial)
 from .params import ThermalParams
 from .patches import make_patches
-from .quality import Samples, adjoint_sources, build_samples, quality
+from .quality import Samples, adjoint_sources, build_samples, initial_state_source, quality
 from .solver import System, adjoint, assemble, forward, responses
 
-PRODUCTION_ROUNDS = 10
-PRODUCTION_TOLERANCE = 0.05  # °C, largest patch-temperature move between two rounds
+PRODUCTION_ROUNDS = 10  # the alternating method (settle_production(method="alternate"))
+PRODUCTION_TOLERANCE = 0.05  # °C, largest patch-temperature move between two rounds of it
 
 
 class ProductionStateWarning(UserWarning):
-    """The production initial state did not settle within its rounds."""
+    """The production initial state did not settle: its periodic iteration (or the rounds of the
+    alternating method) ran out."""
 
 
 @dataclass
@@ -104,7 +106,12 @@ class Problem:
         self.samples: Samples = build_samples(grid, part_mesh, self.system.k, params.inner_depth)
         self.n_tc = params.steps
         self.initial_info = {"kind": params.initial_state}
-        if initial is None and params.initial_state in ("cyclic", "production"):
+        self.affine = None
+        self.follow_state = False  # True: the initial state is the periodic one at the u of each run
+        if initial is None and params.initial_state == "production":
+            # a placeholder until settle_production (evaluate calls it): the steel at the mold temperature
+            self.T0 = uniform_initial(grid, params.melt_temp, params.mold_temp)
+        elif initial is None and params.initial_state == "cyclic":
             self.T0, cycles, change = cyclic_initial(self.system, grid, params.melt_temp, params.mold_temp,
                                                      self.n_tc)
             self.initial_info.update(cycles=cycles, last_change=change)
@@ -128,25 +135,71 @@ class Problem:
             self.initial_info.update(steel_min=float(self.T0[steel].min()), steel_max=float(self.T0[steel].max()),
                                      steel_mean=float(self.T0[steel].mean()))
 
-    def settle_production(self, max_rounds: int = PRODUCTION_ROUNDS, tolerance: float = PRODUCTION_TOLERANCE):
+    def settle_production(self, method: str = "exact", max_rounds: int = PRODUCTION_ROUNDS,
+                          tolerance: float = PRODUCTION_TOLERANCE, affine_tolerance: float = AFFINE_TOLERANCE,
+                          max_shots: int = AFFINE_MAX_SHOTS):
         """Make the initial state the periodic one under the design's own optimum.
 
-        Alternates the bounded least-squares optimum of the temperature term
-        (initial state fixed) with the periodic state of repeated shots at those
-        patch temperatures (started from the previous one), until no patch
-        temperature moves by more than ``tolerance`` °C. ``self.T0`` is left at
-        that state.
+        ``method="exact"`` (default): the periodic start-of-shot state is affine in the patch
+        temperatures u (``initial.periodic_affine``: P+1 columns, conjugate gradients on the shot
+        map), and so is the part surface at t_c of that periodic shot: ``base + R u``. The optimum
+        of the temperature term over the periodic state is then one bounded least-squares problem
+        (``lsq_linear``), and ``self.T0`` is the periodic state at that optimum. ``self.affine``
+        keeps the affine state.
+
+        ``method="alternate"``: the former fixed-point scheme, kept for comparison. It alternates
+        the bounded least-squares optimum with the initial state fixed and the periodic state at
+        those patch temperatures, until no patch moves by more than ``tolerance`` °C (at most
+        ``max_rounds``). Its fixed point is not the optimum over the periodic state (it ignores
+        how the state follows u), and for thick offsets it does not settle.
 
         Returns
         -------
         dict
-            The least-squares optimum for the final state (as ``least_squares``).
+            As ``least_squares``: ``u``, ``Q_temperature``, ``base``, ``R`` (for ``exact``, the
+            periodic ones).
 
         Warns
         -----
         ProductionStateWarning
-            When the rounds run out before the patch temperatures settle.
+            When the periodic iteration (``exact``) or the rounds (``alternate``) run out.
         """
+        if method == "alternate":
+            return self._settle_alternating(max_rounds, tolerance)
+        if method != "exact":
+            raise ValueError(f"method must be 'exact' or 'alternate', got {method!r}")
+        started = time.perf_counter()
+        aff = periodic_affine(self.system, self.grid, self.params.melt_temp, self.n_tc, self.samples.surface,
+                              tolerance=affine_tolerance, max_shots=max_shots)
+        self.affine = aff
+        lsq = self._bounded_lsq(aff.observed[:, 0], aff.observed[:, 1:])
+        self.T0 = aff.state(lsq["u"])
+        # the honest check: one real shot at the optimum from that state, the largest steel change (°C)
+        poly = self.grid.material_of_active() == POLYMER
+        T = self.T0
+        Bu = self.system.B @ lsq["u"]
+        for _ in range(self.n_tc):
+            T = self.system.step(T, Bu)
+        change = float(np.max(np.abs(T[~poly] - self.T0[~poly]))) if (~poly).any() else 0.0
+        self.initial_info.update(method="exact (affine periodic state, one bounded least squares)",
+                                 shots=aff.shots, columns=self.P + 1, residual_per_degC=aff.residual,
+                                 tolerance_per_degC=affine_tolerance, converged=aff.converged,
+                                 change_per_shot_at_optimum=change, periodic_s=round(aff.seconds, 2),
+                                 seconds=round(time.perf_counter() - started, 2))
+        if not aff.converged:
+            warnings.warn(f"the production state did not settle in {aff.shots} shot{'s' * (aff.shots != 1)}: the "
+                          f"periodic state still changes by {aff.residual:.3g} °C per °C per shot (tolerance "
+                          f"{affine_tolerance:g}) — "
+                          f"the result uses that state (one more shot at the optimum changes the steel by "
+                          f"{change:.3g} °C)", ProductionStateWarning, stacklevel=2)
+        self._describe_steel()
+        return lsq
+
+    def _settle_alternating(self, max_rounds, tolerance):
+        if self.params.initial_state == "production" and "cycles" not in self.initial_info:
+            self.T0, cycles, _ = cyclic_initial(self.system, self.grid, self.params.melt_temp,
+                                                self.params.mold_temp, self.n_tc)
+            self.initial_info["cycles"] = cycles
         u = np.full(self.P, float(self.params.mold_temp))
         for rounds in range(1, max_rounds + 1):
             lsq = self.least_squares()
@@ -158,19 +211,27 @@ class Problem:
                                                 start=self.T0)
             self.initial_info["cycles"] = self.initial_info.get("cycles", 0) + cycles
         converged = moved <= tolerance
-        self.initial_info.update(rounds=rounds, last_move=moved, converged=converged)
+        self.initial_info.update(method="alternate", rounds=rounds, last_move=moved, converged=converged)
         if not converged:
             warnings.warn(f"the production state did not settle in {rounds} round{'s' * (rounds != 1)}: the "
                           f"optimum patch temperatures still moved by {moved:.3g} °C between the last two (they "
                           "can swing between the bounds when the offset is thick) — the result uses the last "
-                          "state; compare with --initial cyclic", ProductionStateWarning, stacklevel=2)
+                          "state; use the exact method", ProductionStateWarning, stacklevel=3)
         self._describe_steel()
         return lsq
+
+    def initial_state(self, u):
+        """The initial state of a run at patch temperatures u: ``self.T0``, or with ``follow_state`` the
+        periodic production state at u (``self.affine``)."""
+        if self.follow_state:
+            return self.affine.state(u)
+        return self.T0
 
     def run(self, u):
         """Forward run and Q at patch temperatures u (°C)."""
         self.evaluations += 1
-        fw = forward(self.system, self.T0, np.asarray(u, dtype=np.float64), self.n_tc, self.samples.inner,
+        u = np.asarray(u, dtype=np.float64)
+        fw = forward(self.system, self.initial_state(u), u, self.n_tc, self.samples.inner,
                      self.params.transition_temp, self.max_steps)
         value = quality(self.samples.surface @ fw.T_tc, self.samples, fw.step_first, fw.values, self.params)
         return fw, value
@@ -179,14 +240,24 @@ class Problem:
         """Q and dQ/du (per °C) by the adjoint."""
         fw, value = self.run(u)
         src = adjoint_sources(value, self.samples, self.n_tc, fw.steps_run)
-        grad = adjoint(self.system, fw.steps_run, src)
-        return value, grad, fw
+        if not self.follow_state:
+            return value, adjoint(self.system, fw.steps_run, src), fw
+        grad, d_initial = adjoint(self.system, fw.steps_run, src, initial=True)
+        direct = initial_state_source(value, self.samples)
+        if direct is not None:
+            d_initial = d_initial + direct
+        return value, grad + self.affine.Z[:, 1:].T @ d_initial, fw
 
     def least_squares(self):
-        """Bounded least-squares optimum of the temperature term (superposed patch responses)."""
+        """Bounded least-squares optimum of the temperature term (superposed patch responses), the
+        initial state ``self.T0`` fixed."""
+        base, R = responses(self.system, self.T0, self.n_tc, self.samples.surface, self.P)
+        return self._bounded_lsq(base, R)
+
+    def _bounded_lsq(self, base, R):
+        """min over the bounds of the temperature term of the surface ``base + R u`` at t_c."""
         from scipy.optimize import lsq_linear
 
-        base, R = responses(self.system, self.T0, self.n_tc, self.samples.surface, self.P)
         s = np.sqrt(self.params.w_temperature * self.samples.surface_weight) / self.params.ejection_temp
         A = s[:, None] * R
         b = s * (self.params.ejection_temp - base)
@@ -321,6 +392,9 @@ def evaluate(part, offset, params: ThermalParams | None = None, fields=None, ini
     t = time.perf_counter()
     if params.initial_state == "production" and initial is None:
         lsq = problem.settle_production()
+        # L-BFGS-B on Q over the production state itself: the state follows u (exact gradient through it)
+        problem.follow_state = problem.affine is not None
+        problem.initial_info["state_follows_patches"] = problem.follow_state
     elif use_lsq:
         lsq = problem.least_squares()
     timings["least_squares"] = time.perf_counter() - t
@@ -328,6 +402,9 @@ def evaluate(part, offset, params: ThermalParams | None = None, fields=None, ini
     u, history, iterations, message = optimise(problem, None if lsq is None else lsq["u"], callback=callback)
     timings["optimise"] = time.perf_counter() - t
     fw, value = problem.run(u)
+    if problem.follow_state:
+        problem.T0 = problem.initial_state(u)
+        problem._describe_steel()
     timings["total"] = time.perf_counter() - started
     info = {"message": message, "evaluations": problem.evaluations, "cells": grid.n,
             "polymer_cells": int((grid.material_of_active() == POLYMER).sum()),

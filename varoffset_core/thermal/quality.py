@@ -329,3 +329,22 @@ def adjoint_sources(value: QualityValue, samples: Samples, n_tc: int, steps_run:
         return out
 
     return sources
+
+
+def initial_state_source(value: QualityValue, samples: Samples):
+    """The direct ∂Q/∂T^0 (cell vector, or None): the crossing values that read the initial state.
+
+    ``adjoint_sources`` leaves T^0 out (it is fixed there); when the initial state depends on the patch
+    temperatures (the production state), dQ/du also takes ``(C λ_1 + this)`` through that dependence.
+    """
+    crossed = value.crossing_steps >= 0
+    j = np.nonzero(crossed)[0]
+    nb = value.crossing_steps[j]
+    d = value.d_values[j]
+    coef = np.zeros(j.size)
+    for k in range(4):  # value k of a crossing at step nb is T^(nb - 1 + k)
+        coef += np.where(nb - 1 + k == 0, d[:, k], 0.0)
+    coef += np.where(nb == 0, 2.0 * d[:, 0], 0.0)  # the extrapolation 2 T^0 - T^1 at nb = 0
+    if not np.any(coef):
+        return None
+    return samples.inner.T.tocsr()[:, j] @ coef

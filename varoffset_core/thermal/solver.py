@@ -185,8 +185,8 @@ def forward(system: System, T0: np.ndarray, u: np.ndarray, n_tc: int, inner: sp.
     return Forward(T_tc=T_tc, step_first=first, values=values, steps_run=n, mean_T=acc / n_tc)
 
 
-def adjoint(system: System, steps_run: int, sources) -> np.ndarray:
-    """dQ/du by the discrete adjoint.
+def adjoint(system: System, steps_run: int, sources, initial: bool = False):
+    """dQ/du by the discrete adjoint (and, with ``initial``, the part of dQ/dT^0 through the steps).
 
     Parameters
     ----------
@@ -196,9 +196,13 @@ def adjoint(system: System, steps_run: int, sources) -> np.ndarray:
     sources : callable
         ``sources(n) -> (n_cells,) array or None``: ∂Q/∂T^n.
 
+    initial : bool
+        Also return ``C λ_1``, the gradient of Q with respect to the initial state through the time
+        steps (a direct dependence of Q on T^0 is the caller's).
+
     Returns
     -------
-    (P,) float
+    (P,) float, or ((P,) float, (n,) float) with ``initial``
     """
     lam = np.zeros(system.n)
     acc = np.zeros(system.n)
@@ -209,6 +213,8 @@ def adjoint(system: System, steps_run: int, sources) -> np.ndarray:
             rhs = rhs + s
         lam = system.lu.solve(rhs)
         acc += lam
+    if initial:
+        return system.B.T @ acc, system.capacity * lam
     return system.B.T @ acc
 
 
