@@ -202,22 +202,32 @@ def _check_open_bodies(open_bodies, body, sign, irregular, positions, offset, gr
             irregular |= body == b
 
 
-def _region_votes(band_mask, sign_grid, regions, n_regions):
-    """Inside and outside votes of band nodes for each 6-connected region around them."""
+@njit(cache=True)
+def _region_votes(flat, sign_band, band_mask, regions, shape, n_regions):
+    """Inside and outside votes of band nodes for each 6-connected region around them.
+
+    Every (band node, non-band face-neighbour) pair is one vote, inside when
+    the band node's sign is negative, for the neighbour's region.
+    """
     inside = np.zeros(n_regions + 1, np.int64)
     outside = np.zeros(n_regions + 1, np.int64)
-    for axis in range(3):
-        n = band_mask.shape[axis]
-        a = [slice(None)] * 3
-        b = [slice(None)] * 3
-        for sa, sb in ((slice(0, n - 1), slice(1, n)), (slice(1, n), slice(0, n - 1))):
-            a[axis] = sa
-            b[axis] = sb
-            pair = band_mask[tuple(a)] & ~band_mask[tuple(b)]
-            lab = regions[tuple(b)][pair]
-            s = sign_grid[tuple(a)][pair]
-            inside += np.bincount(lab[s < 0], minlength=n_regions + 1)
-            outside += np.bincount(lab[s > 0], minlength=n_regions + 1)
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    for q in range(flat.shape[0]):
+        f = flat[q]
+        i = f // (ny * nz)
+        j = (f // nz) % ny
+        k = f % nz
+        for di, dj, dk in ((-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1)):
+            a, b, c = i + di, j + dj, k + dk
+            if a < 0 or b < 0 or c < 0 or a >= nx or b >= ny or c >= nz:
+                continue
+            g = (a * ny + b) * nz + c
+            if band_mask[g]:
+                continue
+            if sign_band[q] < 0:
+                inside[regions[g]] += 1
+            elif sign_band[q] > 0:
+                outside[regions[g]] += 1
     return inside, outside
 
 
@@ -300,11 +310,8 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     band_mask = np.zeros(grid.num_voxels, bool)
     band_mask[flat] = True
     band_mask = band_mask.reshape(grid.shape)
-    sign_grid = np.zeros(grid.num_voxels, np.int8)
-    sign_grid[flat] = sign_band
-    sign_grid = sign_grid.reshape(grid.shape)
     regions, n_regions = ndimage.label(~band_mask)
-    inside, outside = _region_votes(band_mask, sign_grid, regions, n_regions)
+    inside, outside = _region_votes(flat, sign_band, band_mask.reshape(-1), regions.reshape(-1), shape, n_regions)
     region_sign = np.where(inside > outside, -1, 1).astype(np.int8)
     region_sign[0] = 0
     mixed = np.flatnonzero((np.minimum(inside, outside) > 0))
