@@ -294,6 +294,8 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     flat = np.flatnonzero(tri_of >= 0)
     if flat.size == 0:
         raise RuntimeError("no grid node lies within the band around the part; the grid does not cover it")
+    band_distance = np.sqrt(dist2[flat])
+    del dist2
     tri_of_band = tri_of[flat].astype(np.int64)
     closest, feature = _band_features(flat, tri_of_band, tris, grid.origin_array, h, shape)
 
@@ -310,18 +312,6 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     band_mask = np.zeros(grid.num_voxels, bool)
     band_mask[flat] = True
     band_mask = band_mask.reshape(grid.shape)
-    regions, n_regions = ndimage.label(~band_mask)
-    inside, outside = _region_votes(flat, sign_band, band_mask.reshape(-1), regions.reshape(-1), shape, n_regions)
-    region_sign = np.where(inside > outside, -1, 1).astype(np.int8)
-    region_sign[0] = 0
-    mixed = np.flatnonzero((np.minimum(inside, outside) > 0))
-    mixed = mixed[mixed > 0]
-    override_nodes, override_sign = np.empty(0, np.int64), np.empty(0, np.int8)
-    if mixed.size:
-        region_sign, override_nodes, override_sign = _resolve_mixed_regions(
-            grid, band_mask, regions, region_sign, mixed, tree_cache)
-    report(progress, stage, 0.7)
-
     tri_grid, work = nearest_seed_label(tri_of.reshape(grid.shape), overwrite=True, return_work=True)
     tri_grid = tri_grid.ravel()
     del tri_of
@@ -334,10 +324,23 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
         _refine_sweep(tri_grid, sdf, tris, grid.origin_array, h, shape, float(refine_limit), spare_tri, spare_dist)
         tri_grid, spare_tri = spare_tri, tri_grid
         sdf, spare_dist = spare_dist, sdf
-    del spare_tri, spare_dist, tri_grid
-    sdf[flat] = np.sqrt(dist2[flat])
-    del dist2
-    _apply_region_sign(sdf, regions.ravel(), region_sign)
+    del spare_tri, spare_dist
+    report(progress, stage, 0.8)
+
+    regions = tri_grid.reshape(grid.shape)
+    del tri_grid
+    n_regions = int(ndimage.label(~band_mask, output=regions))
+    inside, outside = _region_votes(flat, sign_band, band_mask.reshape(-1), regions.reshape(-1), shape, n_regions)
+    region_sign = np.where(inside > outside, -1, 1).astype(np.int8)
+    region_sign[0] = 0
+    mixed = np.flatnonzero((np.minimum(inside, outside) > 0))
+    mixed = mixed[mixed > 0]
+    override_nodes, override_sign = np.empty(0, np.int64), np.empty(0, np.int8)
+    if mixed.size:
+        region_sign, override_nodes, override_sign = _resolve_mixed_regions(
+            grid, band_mask, regions, region_sign, mixed, tree_cache)
+    sdf[flat] = band_distance
+    _apply_region_sign(sdf, regions.reshape(-1), region_sign)
     del regions
     sdf[override_nodes] = np.abs(sdf[override_nodes]) * override_sign
     sdf[flat] *= sign_band
