@@ -320,10 +320,16 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     del work
     spare_tri = np.empty_like(tri_grid)
     spare_dist = np.empty_like(sdf)
+    active_rows = np.ones(grid.shape[:2], bool)
+    changed_rows = np.empty_like(active_rows)
     for _ in range(REFINE_SWEEPS):
-        _refine_sweep(tri_grid, sdf, tris, grid.origin_array, h, shape, float(refine_limit), spare_tri, spare_dist)
+        _refine_sweep(tri_grid, sdf, tris, grid.origin_array, h, shape, float(refine_limit), spare_tri, spare_dist,
+                      active_rows, changed_rows)
         tri_grid, spare_tri = spare_tri, tri_grid
         sdf, spare_dist = spare_dist, sdf
+        active_rows = ndimage.binary_dilation(changed_rows, np.ones((3, 3), bool))
+        if not active_rows.any():
+            break
     del spare_tri, spare_dist
     report(progress, stage, 0.8)
 
@@ -406,16 +412,26 @@ def _distance_to_labels(tri_grid, tris, origin, h, shape, out):
 
 
 @njit(cache=True, parallel=True)
-def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_out):
+def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_out, active_rows, changed_rows):
     """One Jacobi sweep: a node takes a neighbour's triangle (26-neighbourhood) when that one is closer.
 
-    Nodes farther than ``limit`` (mm) are copied unchanged.
+    Nodes farther than ``limit`` (mm) are copied unchanged, and so are the (i, j)
+    rows not marked in ``active_rows`` ((nx, ny) bool: rows next to a change of
+    the previous sweep, where nothing else can change). ``changed_rows`` is set
+    where a node of the row took another triangle.
     """
     nx, ny, nz = shape[0], shape[1], shape[2]
     for i_ in prange(nx):
         i = np.int64(i_)
         px = origin[0] + h * i
         for j in range(ny):
+            changed_rows[i, j] = False
+            if not active_rows[i, j]:
+                for k in range(nz):
+                    f = (i * ny + j) * nz + k
+                    tri_out[f] = tri_grid[f]
+                    dist_out[f] = dist[f]
+                continue
             py = origin[1] + h * j
             for k in range(nz):
                 f = (i * ny + j) * nz + k
@@ -444,5 +460,7 @@ def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_o
                                     best_sq = d
                                     best_tri = cand
                     best = np.sqrt(best_sq)
+                if best_tri != tri_grid[f]:
+                    changed_rows[i, j] = True
                 tri_out[f] = best_tri
                 dist_out[f] = best
