@@ -146,11 +146,11 @@ def study_rib(cell, patches, iterations, core_voxel, radius, out, tag="", initia
     with open(out, "w") as fh:
         json.dump(rows, fh, indent=1)
     print(json.dumps({r["case"]: r.get("decrease_vs_conventional_pct") for r in rows}))
-    _plot_rib_history(results, os.path.join(IMAGES, f"thermal_rib{tag}_history.png"))
+    _plot_rib_history(results, os.path.join(IMAGES, f"thermal_rib{tag}_history.png"), initial)
     return rows
 
 
-def _plot_rib_history(results, path):
+def _plot_rib_history(results, path, initial="uniform"):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -161,7 +161,7 @@ def _plot_rib_history(results, path):
         ax.semilogy([h["Q"] for h in r.history], marker="o", ms=3, label=f"{name}: Q = {r.Q:.4f}")
     ax.set_xlabel("L-BFGS-B iteration (0: least-squares start)")
     ax.set_ylabel("Q")
-    _finish(fig, ax, "rib section (2 mm walls), section y = 0", path)
+    _finish(fig, ax, f"rib section (2 mm walls), section y = 0, {initial} initial state", path)
 
 
 def study_rib3d(cell, patches, iterations, radius, out):
