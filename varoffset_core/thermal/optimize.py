@@ -175,12 +175,7 @@ class Problem:
         lsq = self._bounded_lsq(aff.observed[:, 0], aff.observed[:, 1:])
         self.T0 = aff.state(lsq["u"])
         # the honest check: one real shot at the optimum from that state, the largest steel change (°C)
-        poly = self.grid.material_of_active() == POLYMER
-        T = self.T0
-        Bu = self.system.B @ lsq["u"]
-        for _ in range(self.n_tc):
-            T = self.system.step(T, Bu)
-        change = float(np.max(np.abs(T[~poly] - self.T0[~poly]))) if (~poly).any() else 0.0
+        change = self.change_per_shot(lsq["u"])
         self.initial_info.update(method="exact (affine periodic state, one bounded least squares)",
                                  shots=aff.shots, columns=self.P + 1, residual_per_degC=aff.residual,
                                  tolerance_per_degC=affine_tolerance, converged=aff.converged,
@@ -194,6 +189,17 @@ class Problem:
                           f"{change:.3g} °C)", ProductionStateWarning, stacklevel=2)
         self._describe_steel()
         return lsq
+
+    def change_per_shot(self, u) -> float:
+        """Largest steel change (°C) over one real shot at patch temperatures u from ``self.T0``."""
+        poly = self.grid.material_of_active() == POLYMER
+        if poly.all():
+            return 0.0
+        T = self.T0
+        Bu = self.system.B @ np.asarray(u, dtype=np.float64)
+        for _ in range(self.n_tc):
+            T = self.system.step(T, Bu)
+        return float(np.max(np.abs(T[~poly] - self.T0[~poly])))
 
     def _settle_alternating(self, max_rounds, tolerance):
         if self.params.initial_state == "production" and "cycles" not in self.initial_info:
@@ -404,6 +410,7 @@ def evaluate(part, offset, params: ThermalParams | None = None, fields=None, ini
     fw, value = problem.run(u)
     if problem.follow_state:
         problem.T0 = problem.initial_state(u)
+        problem.initial_info["change_per_shot_at_final"] = problem.change_per_shot(u)
         problem._describe_steel()
     timings["total"] = time.perf_counter() - started
     info = {"message": message, "evaluations": problem.evaluations, "cells": grid.n,
