@@ -41,3 +41,31 @@ def test_smoothing_is_bounded():
     sphere = trimesh.creation.icosphere(3, radius=5.0)
     moved = laplacian_smooth(sphere.vertices, sphere.faces, 3, 0.02)
     assert np.linalg.norm(moved - sphere.vertices, axis=1).max() <= 0.02 + 1e-12
+
+
+def _triangle_quality(v, f):
+    p = v[f]
+    twice_area = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    edges2 = ((p[:, 0] - p[:, 1]) ** 2 + (p[:, 1] - p[:, 2]) ** 2 + (p[:, 2] - p[:, 0]) ** 2).sum(axis=1)
+    return 2 * np.sqrt(3) * twice_area / edges2
+
+
+def test_no_collapse_makes_a_degenerate_face():
+    """Marching cubes of a box with a dome (creases and a curved cap) decimated 16-fold: no new face falls below
+    quality 0.02 (1 = equilateral; the degeneracy guard and the quality postponement together — with both off
+    the worst face reads 0.002), and the faces stay mostly well shaped (measured: median 0.72, 10% under 0.3;
+    the creases force thin faces)."""
+    from skimage.measure import marching_cubes
+
+    h = 0.2
+    x, y, z = np.meshgrid(*[np.arange(-12, 12, h)] * 3, indexing="ij")
+    box = np.maximum.reduce([np.abs(x) - 8, np.abs(y) - 6, np.abs(z) - 4])
+    field = np.minimum(box, np.sqrt(x ** 2 + y ** 2 + (z - 4) ** 2) - 5)
+    field = np.where(np.abs(field) < 0.02 * h, 0.02 * h, field)
+    verts, faces, _, _ = marching_cubes(field, 0, spacing=(h, h, h))
+    before = _triangle_quality(verts, faces)
+    v, f, worst = decimate(verts, faces.astype(np.int64), 3000, 0.2 * h)
+    after = _triangle_quality(v, f)
+    assert len(f) <= 3000 and worst <= 0.2 * h
+    assert after.min() >= min(before.min(), 0.02)
+    assert np.median(after) > 0.6 and np.mean(after < 0.3) < 0.2
