@@ -79,42 +79,12 @@ def cyclic_initial(system, grid: ThermalGrid, melt_temp: float, boundary_temps, 
     change = np.inf
     cycles = 0
     while cycles < max_cycles and change > tolerance:
-        T = T0
-        for _ in range(n_tc):
-            T = system.step(T, Bu)
+        T = system.advance(T0, Bu, n_tc)
         following = np.where(poly, melt_temp, T)
         change = float(np.max(np.abs(following - T0)))
         T0 = following
         cycles += 1
     return T0, cycles, change
-
-
-def _one_blas_thread():
-    """A context with BLAS on one thread (SuperLU's multi-right-hand-side solve calls BLAS, whose threads
-    fight over a shared machine: 52 ms per column with two threads against 9.7 ms with one, measured
-    with another job running); a null context without threadpoolctl."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # not a dependency
-        import contextlib
-
-        return contextlib.nullcontext()
-    return threadpool_limits(1, user_api="blas")
-
-
-def _shot(system, X, F, n_tc):
-    """``n_tc`` implicit Euler steps of the (n, m) states X with the (n, m) forcing F (or None).
-
-    All columns in one multi-right-hand-side solve per step (2D U-shape section, 64k cells, 31 columns,
-    BLAS on one thread: 9.7 ms per column against 19 ms column by column)."""
-    X = np.asfortranarray(X)
-    with _one_blas_thread():
-        for _ in range(n_tc):
-            rhs = system.capacity[:, None] * X
-            if F is not None:
-                rhs += F
-            X = system.lu.solve(np.asfortranarray(rhs))
-    return X
 
 
 @dataclass
@@ -190,7 +160,7 @@ def periodic_affine(system, grid: ThermalGrid, melt_temp: float, n_tc: int, obse
     X[poly, 0] = melt_temp
     F = np.zeros((n, P + 1))
     F[:, 1:] = system.B.toarray()
-    T = _shot(system, X, F, n_tc)
+    T = system.advance(X, F, n_tc)
     del X
     observed = np.asarray(observe @ T)
     b = T[steel]
@@ -206,7 +176,7 @@ def periodic_affine(system, grid: ThermalGrid, melt_temp: float, n_tc: int, obse
     full = np.zeros((n, P + 1))
     while residual > tolerance and shots < max_shots:
         full[steel] = p
-        Ap = _shot(system, full, None, n_tc)
+        Ap = system.advance(full, None, n_tc)
         q = p - Ap[steel]
         pq = np.sum(w * p * q, axis=0)
         alpha = np.divide(rr, pq, out=np.zeros_like(rr), where=pq > 0)

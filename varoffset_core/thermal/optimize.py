@@ -195,10 +195,7 @@ class Problem:
         poly = self.grid.material_of_active() == POLYMER
         if poly.all():
             return 0.0
-        T = self.T0
-        Bu = self.system.B @ np.asarray(u, dtype=np.float64)
-        for _ in range(self.n_tc):
-            T = self.system.step(T, Bu)
+        T = self.system.advance(self.T0, self.system.B @ np.asarray(u, dtype=np.float64), self.n_tc)
         return float(np.max(np.abs(T[~poly] - self.T0[~poly])))
 
     def _settle_alternating(self, max_rounds, tolerance):

@@ -53,16 +53,44 @@ class System:
     k: np.ndarray
     dt: float
 
-    def step(self, T: np.ndarray, Bu: np.ndarray) -> np.ndarray:
-        """One implicit Euler step, (n,) or (n, m) states (columns solved one by one: SuperLU's
-        multi-right-hand-side solve is slower here)."""
+    def step(self, T: np.ndarray, Bu: np.ndarray | None = None) -> np.ndarray:
+        """One implicit Euler step of an (n,) or (n, m) state under the forcing ``Bu`` (same shape, W/K·°C;
+        None for none)."""
         if T.ndim == 1:
-            return self.lu.solve(self.capacity * T + Bu)
-        rhs = self.capacity[:, None] * T + Bu
-        out = np.empty_like(rhs)
-        for c in range(rhs.shape[1]):
-            out[:, c] = self.lu.solve(np.ascontiguousarray(rhs[:, c]))
-        return out
+            return self.lu.solve(self.capacity * T if Bu is None else self.capacity * T + Bu)
+        return self.advance(T, Bu, 1)
+
+    def advance(self, T: np.ndarray, F: np.ndarray | None, steps: int) -> np.ndarray:
+        """``steps`` implicit Euler steps of an (n,) or (n, m) state under the constant forcing F (or None).
+
+        The columns of an (n, m) block go through SuperLU's multi-right-hand-side solve with BLAS on
+        one thread (2D U-shape section, 64k cells, 31 columns: 9.7 ms per column, against 19 ms
+        column by column, and 52 ms with two BLAS threads on a shared machine).
+        """
+        if T.ndim == 1:
+            for _ in range(steps):
+                T = self.step(T, F)
+            return T
+        X = np.asfortranarray(T)
+        with _one_blas_thread():
+            for _ in range(steps):
+                rhs = self.capacity[:, None] * X
+                if F is not None:
+                    rhs += F
+                X = self.lu.solve(np.asfortranarray(rhs))
+        return X
+
+
+def _one_blas_thread():
+    """A context with BLAS on one thread (SuperLU's multi-right-hand-side solve calls BLAS, whose threads
+    fight over a shared machine); a null context without threadpoolctl."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # not a dependency
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
 
 
 def assemble(grid: ThermalGrid, params, patch_of_face: np.ndarray, n_patches: int, boundary_k_factor=None) -> System:
@@ -229,17 +257,10 @@ def responses(system: System, T0: np.ndarray, n_tc: int, observe: sp.csr_matrix,
     R : (m, P) float
         Its change per °C of each patch (conduction is linear: superposition).
     """
-    T = T0.astype(np.float64).copy()
-    zero = np.zeros(system.n)
-    for _ in range(n_tc):
-        T = system.step(T, zero)
-    base = observe @ T
+    base = observe @ system.advance(T0.astype(np.float64), None, n_tc)
     R = np.zeros((observe.shape[0], n_patches))
     for start in range(0, n_patches, block):
         cols = np.arange(start, min(n_patches, start + block))
-        Bp = system.B[:, cols].toarray()
-        X = np.zeros((system.n, cols.size))
-        for _ in range(n_tc):
-            X = system.step(X, Bp)
+        X = system.advance(np.zeros((system.n, cols.size)), system.B[:, cols].toarray(), n_tc)
         R[:, cols] = observe @ X
     return base, R
