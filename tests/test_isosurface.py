@@ -5,7 +5,7 @@ import pytest
 
 from varoffset_core.grid import VoxelGrid
 from varoffset_core.isosurface import (NODE_SNAP_VOXELS, SLIT_VALUE_VOXELS, count_regions, cut_offset_field,
-                                       exterior_mask, marching_cubes_mesh, trapped_mask)
+                                       marching_cubes_mesh, trapped_mask)
 from varoffset_core.mesh_checks import shell_report
 
 H = 0.5
@@ -31,7 +31,6 @@ def test_trapped_mask_finds_pockets_and_returns_none_without():
     trapped = trapped_mask(outside)
     assert trapped.sum() == 3 and trapped[2, 3, 3] and trapped[4, 4, 4]
     assert not (trapped & ~outside).any()
-    assert (exterior_mask(outside) == (outside & ~trapped)).all()
 
 
 def test_diagonal_contact_does_not_connect_a_pocket():

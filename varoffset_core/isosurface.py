@@ -99,21 +99,6 @@ def trapped_mask(outside: np.ndarray) -> np.ndarray | None:
     return trapped[labels]
 
 
-def exterior_mask(outside: np.ndarray) -> np.ndarray:
-    """Outside nodes 6-connected to the grid border.
-
-    Parameters
-    ----------
-    outside : (nx, ny, nz) bool
-
-    Returns
-    -------
-    (nx, ny, nz) bool
-    """
-    trapped = trapped_mask(outside)
-    return outside.copy() if trapped is None else outside & ~trapped
-
-
 def count_regions(mask: np.ndarray) -> int:
     """Number of 6-connected regions of ``mask``."""
     return int(ndimage.label(mask, structure=_SIX_CONNECTED)[1])
