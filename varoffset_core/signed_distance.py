@@ -291,7 +291,8 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     _band_scan(tris, part.face_normals, tri_list, chunk_start, edges, grid.origin_array, h, shape,
                band, dist2, tri_of)
     report(progress, stage, 0.35)
-    flat = np.flatnonzero(tri_of >= 0)
+    band_mask = tri_of >= 0
+    flat = np.flatnonzero(band_mask)
     if flat.size == 0:
         raise RuntimeError("no grid node lies within the band around the part; the grid does not cover it")
     band_distance = np.sqrt(dist2[flat])
@@ -309,8 +310,6 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     sign_band = _band_signs(part, grid, flat, tri_of_band, closest, feature, tree_cache)
     report(progress, stage, 0.5)
 
-    band_mask = np.zeros(grid.num_voxels, bool)
-    band_mask[flat] = True
     band_mask = band_mask.reshape(grid.shape)
     tri_grid, work = nearest_seed_label(tri_of.reshape(grid.shape), overwrite=True, return_work=True)
     tri_grid = tri_grid.ravel()
