@@ -41,7 +41,7 @@ import os
 import numpy as np
 from numba import njit
 
-from .mesh_checks import triangles_cross
+from .mesh_checks import _corners_cross
 
 FLIP_COS = 0.2
 FOLD_COS = -0.5
@@ -53,6 +53,7 @@ QUALITY_PENALTY = 0.1
 MAX_TRIES = 2
 RETRY_FACTOR = 4.0
 MAX_VALENCE = 256
+QUEUE_MARGIN = 2 * MAX_VALENCE + 8
 SPLIT_FACES = 200_000
 LAST_STATS: dict = {}
 
@@ -64,18 +65,20 @@ def _quadric_error(q, x, y, z):
             + q[7] * z * z + 2.0 * q[8] * z + q[9])
 
 
-@njit(cache=True)
-def _placement(q, va, vb):
-    """Position minimising the quadric near the edge, and its error."""
+@njit(cache=True, inline="always")
+def _placement(q, V, a, b):
+    """Position minimising the quadric ``q`` (10,) near the edge (a, b) of ``V`` (n, 3), and its error."""
     a00, a01, a02, a11, a12, a22 = q[0], q[1], q[2], q[4], q[5], q[7]
     det = a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02) + a02 * (a01 * a12 - a11 * a02)
     scale = (a00 + a11 + a22) / 3.0
-    mx = 0.5 * (va[0] + vb[0])
-    my = 0.5 * (va[1] + vb[1])
-    mz = 0.5 * (va[2] + vb[2])
-    ex = va[0] - vb[0]
-    ey = va[1] - vb[1]
-    ez = va[2] - vb[2]
+    ax, ay, az = V[a, 0], V[a, 1], V[a, 2]
+    bx, by, bz = V[b, 0], V[b, 1], V[b, 2]
+    mx = 0.5 * (ax + bx)
+    my = 0.5 * (ay + by)
+    mz = 0.5 * (az + bz)
+    ex = ax - bx
+    ey = ay - by
+    ez = az - bz
     length2 = ex * ex + ey * ey + ez * ez
     best_x, best_y, best_z = mx, my, mz
     best = _quadric_error(q, mx, my, mz)
@@ -95,9 +98,9 @@ def _placement(q, va, vb):
             if e < best:
                 best, best_x, best_y, best_z = e, x, y, z
     for t in (0.0, 1.0):
-        x = vb[0] + t * ex
-        y = vb[1] + t * ey
-        z = vb[2] + t * ez
+        x = bx + t * ex
+        y = by + t * ey
+        z = bz + t * ez
         e = _quadric_error(q, x, y, z)
         if e < best:
             best, best_x, best_y, best_z = e, x, y, z
@@ -118,27 +121,54 @@ def _bucket(c, floor):
 
 
 @njit(cache=True)
+def _compact_queue(q, head, nxt, key, tag, free, vertex_alive, version):
+    """Drop the stale entries of the queue in place (those of dead vertices or out-of-date versions).
+
+    Every edge has at most one entry that is not stale, so with room for three entries per face
+    the queue never needs to grow; its arrays are never replaced, which keeps the hot loop free of
+    reference counting.
+    """
+    n_keep = 0
+    keep_key = np.empty(q[3], np.int64)
+    keep_tag = np.empty(q[3], np.int64)
+    keep_bucket = np.empty(q[3], np.int64)
+    for bucket in range(N_BUCKETS):
+        slot = head[bucket]
+        while slot >= 0:
+            k = key[slot]
+            lo = k >> 32
+            hi = k & 0xFFFFFFFF
+            if vertex_alive[lo] and vertex_alive[hi] and (tag[slot] >> 2) == version[lo] + version[hi]:
+                keep_key[n_keep] = k
+                keep_tag[n_keep] = tag[slot]
+                keep_bucket[n_keep] = bucket
+                n_keep += 1
+            slot = nxt[slot]
+        head[bucket] = -1
+    for i in range(n_keep - 1, -1, -1):
+        bucket = keep_bucket[i]
+        key[i] = keep_key[i]
+        tag[i] = keep_tag[i]
+        nxt[i] = head[bucket]
+        head[bucket] = i
+    q[0] = n_keep
+    q[1] = -1
+    q[3] = n_keep
+
+
+@njit(cache=True, inline="always")
 def _queue_push(q, head, nxt, key, tag, free, c, k, t, floor):
     """Push onto a bucket queue (approximate priority: costs within 1/8 octave are popped last-in first).
 
-    ``q`` holds [entries used, free-list top, lowest non-empty bucket]; entries are linked lists per bucket.
+    ``q`` holds [entries used, free-list top, lowest non-empty bucket, entries queued]; entries are
+    linked lists per bucket. The caller keeps ``QUEUE_MARGIN`` unused entries beyond ``q[0]``
+    (``_compact_queue``), so a push never writes past the arrays.
     """
     if q[1] >= 0:
         slot = q[1]
         q[1] = free[slot]
     else:
         slot = q[0]
-        if slot == key.shape[0]:
-            grow = key.shape[0] * 2
-            nxt2 = np.empty(grow, np.int64)
-            key2 = np.empty(grow, np.int64)
-            tag2 = np.empty(grow, np.int64)
-            free2 = np.empty(grow, np.int64)
-            nxt2[:slot] = nxt[:slot]
-            key2[:slot] = key[:slot]
-            tag2[:slot] = tag[:slot]
-            free2[:slot] = free[:slot]
-            nxt, key, tag, free = nxt2, key2, tag2, free2
         q[0] += 1
     bucket = _bucket(c, floor)
     key[slot] = k
@@ -148,10 +178,9 @@ def _queue_push(q, head, nxt, key, tag, free, c, k, t, floor):
     if bucket < q[2]:
         q[2] = bucket
     q[3] += 1
-    return nxt, key, tag, free
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _queue_pop(q, head, nxt, key, tag, free):
     """Pop from the lowest non-empty bucket; returns (key, tag), or (-1, 0) when empty."""
     while q[2] < N_BUCKETS and head[q[2]] < 0:
@@ -171,62 +200,58 @@ def _edge_tag(version, lo, hi, tries):
     return ((version[lo] + version[hi]) << 2) | tries
 
 
-@njit(cache=True)
-def _push_edge(Q, W, V, version, max_sq, q, head, nxt, key, tag, free, floor, u, v):
-    """Queue the collapse of edge (u, v) if its quadric error is within the bound."""
-    qsum = Q[u] + Q[v]
-    x, y, z, e = _placement(qsum, V[u], V[v])
+@njit(cache=True, inline="always")
+def _push_edge(Q, W, V, version, max_sq, edge_q, q, head, nxt, key, tag, free, floor, u, v):
+    """Queue the collapse of edge (u, v) if its quadric error is within the bound (``edge_q``: (10,) scratch)."""
+    for i in range(10):
+        edge_q[i] = Q[u, i] + Q[v, i]
+    x, y, z, e = _placement(edge_q, V, u, v)
     if e <= max_sq * (W[u] + W[v]):
         lo = min(u, v)
         hi = max(u, v)
-        return _queue_push(q, head, nxt, key, tag, free, e, (lo << 32) | hi, _edge_tag(version, lo, hi, 0), floor)
-    return nxt, key, tag, free
+        _queue_push(q, head, nxt, key, tag, free, e, (lo << 32) | hi, _edge_tag(version, lo, hi, 0), floor)
 
 
 @njit(cache=True, inline="always")
-def _face_normal(p0, p1, p2):
-    ux, uy, uz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-    vx, vy, vz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
+def _face_normal(V, F, f):
+    """Cross product of face f's edges (twice its area, along its normal), read from V and F in place."""
+    i0, i1, i2 = F[f, 0], F[f, 1], F[f, 2]
+    ux, uy, uz = V[i1, 0] - V[i0, 0], V[i1, 1] - V[i0, 1], V[i1, 2] - V[i0, 2]
+    vx, vy, vz = V[i2, 0] - V[i0, 0], V[i2, 1] - V[i0, 1], V[i2, 2] - V[i0, 2]
     return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
 
 
-@njit(cache=True, inline="always")
-def _quality(p0, p1, p2, twice_area):
-    """4√3·area / sum of squared edges: 1 for an equilateral triangle, 0 for a degenerate one."""
-    l2 = ((p0[0] - p1[0]) ** 2 + (p0[1] - p1[1]) ** 2 + (p0[2] - p1[2]) ** 2
-          + (p1[0] - p2[0]) ** 2 + (p1[1] - p2[1]) ** 2 + (p1[2] - p2[2]) ** 2
-          + (p2[0] - p0[0]) ** 2 + (p2[1] - p0[1]) ** 2 + (p2[2] - p0[2]) ** 2)
-    return 2.0 * np.sqrt(3.0) * twice_area / l2 if l2 > 0.0 else 0.0
-
-
 @njit(cache=True)
-def _rebuild_refs(faces, face_alive, n_vertices, capacity):
-    counts = np.zeros(n_vertices, np.int64)
+def _rebuild_refs(faces, face_alive, ref_face, tstart, tcount):
+    """Write the live faces around each vertex into ``ref_face`` (vertex v's at tstart[v], tcount[v] of them).
+
+    In place, so that the arrays of the collapse loop are never replaced; returns the entries used.
+    """
+    tcount[:] = 0
     for f in range(faces.shape[0]):
         if face_alive[f]:
             for c in range(3):
-                counts[faces[f, c]] += 1
-    tstart = np.zeros(n_vertices, np.int64)
+                tcount[faces[f, c]] += 1
     total = 0
-    for v in range(n_vertices):
+    for v in range(tstart.shape[0]):
         tstart[v] = total
-        total += counts[v]
-    ref_face = np.empty(max(capacity, 2 * total), np.int64)
-    fill = tstart.copy()
+        total += tcount[v]
+        tcount[v] = 0
     for f in range(faces.shape[0]):
         if face_alive[f]:
             for c in range(3):
                 v = faces[f, c]
-                ref_face[fill[v]] = f
-                fill[v] += 1
-    return ref_face, tstart, counts, total
+                ref_face[tstart[v] + tcount[v]] = f
+                tcount[v] += 1
+    return total
 
 
 @njit(cache=True, inline="always")
-def _corner(V, idx, v, x, y, z):
+def _moved(idx, v, x, y, z, px, py, pz):
+    """Corner ``idx`` at (px, py, pz) after vertex v moves to (x, y, z)."""
     if idx == v:
         return x, y, z
-    return V[idx, 0], V[idx, 1], V[idx, 2]
+    return px, py, pz
 
 
 @njit(cache=True, inline="always")
@@ -236,9 +261,27 @@ def _tri_quality(ax, ay, az, bx, by, bz, cx, cy, cz, twice_area):
     return 3.4641016151377544 * twice_area / l2 if l2 > 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _fan_faces_cross(P, I, s, t):
+    """Whether new fan faces s and t (corners ``P`` (k, 3, 3) mm, ids ``I`` (k, 3)) cross."""
+    return _corners_cross(P[s, 0, 0], P[s, 0, 1], P[s, 0, 2], P[s, 1, 0], P[s, 1, 1], P[s, 1, 2],
+                          P[s, 2, 0], P[s, 2, 1], P[s, 2, 2], I[s, 0], I[s, 1], I[s, 2],
+                          P[t, 0, 0], P[t, 0, 1], P[t, 0, 2], P[t, 1, 0], P[t, 1, 1], P[t, 1, 2],
+                          P[t, 2, 0], P[t, 2, 1], P[t, 2, 2], I[t, 0], I[t, 1], I[t, 2])
+
+
+@njit(cache=True, inline="always")
+def _fan_face_crosses(P, I, s, V, g0, g1, g2):
+    """Whether new fan face s crosses the mesh face with corners g0, g1, g2 of ``V`` (n, 3)."""
+    return _corners_cross(P[s, 0, 0], P[s, 0, 1], P[s, 0, 2], P[s, 1, 0], P[s, 1, 1], P[s, 1, 2],
+                          P[s, 2, 0], P[s, 2, 1], P[s, 2, 2], I[s, 0], I[s, 1], I[s, 2],
+                          V[g0, 0], V[g0, 1], V[g0, 2], V[g1, 0], V[g1, 1], V[g1, 2],
+                          V[g2, 0], V[g2, 1], V[g2, 2], g0, g1, g2)
+
+
+@njit(cache=True, inline="always")
 def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_a, nb, n_b, max_error,
-               fan_ids, fan_pts, fan_n, ring_ids, ring_pts, stats):
+               fan_ids, fan_pts, fan_n, stats):
     """Shape checks of moving a and b to (x, y, z): returns (ok, worst new quality)."""
     n_fan = 0
     folded = False
@@ -250,7 +293,7 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
             f = ref_face[r]
             if not face_alive[f]:
                 continue
-            ox, oy, oz = _face_normal(V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
+            ox, oy, oz = _face_normal(V, F, f)
             avg_x += ox
             avg_y += oy
             avg_z += oz
@@ -268,9 +311,9 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
             q0x, q0y, q0z = V[i0, 0], V[i0, 1], V[i0, 2]
             q1x, q1y, q1z = V[i1, 0], V[i1, 1], V[i1, 2]
             q2x, q2y, q2z = V[i2, 0], V[i2, 1], V[i2, 2]
-            p0x, p0y, p0z = _corner(V, i0, v, x, y, z)
-            p1x, p1y, p1z = _corner(V, i1, v, x, y, z)
-            p2x, p2y, p2z = _corner(V, i2, v, x, y, z)
+            p0x, p0y, p0z = _moved(i0, v, x, y, z, q0x, q0y, q0z)
+            p1x, p1y, p1z = _moved(i1, v, x, y, z, q1x, q1y, q1z)
+            p2x, p2y, p2z = _moved(i2, v, x, y, z, q2x, q2y, q2z)
             ux, uy, uz = q1x - q0x, q1y - q0y, q1z - q0z
             wx, wy, wz = q2x - q0x, q2y - q0y, q2z - q0z
             ox, oy, oz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
@@ -320,7 +363,7 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
         return True, worst_quality
     for s1 in range(n_fan):
         for s2 in range(s1 + 1, n_fan):
-            if triangles_cross(fan_pts[s1], fan_ids[s1], fan_pts[s2], fan_ids[s2]):
+            if _fan_faces_cross(fan_pts, fan_ids, s1, s2):
                 stats[9] += 1
                 return False, worst_quality
     for s3 in range(n_a + n_b):
@@ -334,12 +377,8 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
             g0, g1, g2 = F[g, 0], F[g, 1], F[g, 2]
             if g0 == a or g0 == b or g1 == a or g1 == b or g2 == a or g2 == b:
                 continue
-            ring_ids[0], ring_ids[1], ring_ids[2] = g0, g1, g2
-            for c in range(3):
-                gi = ring_ids[c]
-                ring_pts[c, 0], ring_pts[c, 1], ring_pts[c, 2] = V[gi, 0], V[gi, 1], V[gi, 2]
             for s1 in range(n_fan):
-                if triangles_cross(fan_pts[s1], fan_ids[s1], ring_pts, ring_ids):
+                if _fan_face_crosses(fan_pts, fan_ids, s1, V, g0, g1, g2):
                     stats[9] += 1
                     return False, worst_quality
     return True, worst_quality
@@ -352,7 +391,7 @@ def vertex_quadrics(V, F):
     Q = np.zeros((n, 10))
     W = np.zeros(n)
     for f in range(F.shape[0]):
-        nx, ny, nz = _face_normal(V[F[f, 0]], V[F[f, 1]], V[F[f, 2]])
+        nx, ny, nz = _face_normal(V, F, f)
         length = np.sqrt(nx * nx + ny * ny + nz * nz)
         if length == 0.0:
             continue
@@ -382,9 +421,12 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     face_alive = np.ones(m, np.bool_)
     vertex_alive = np.ones(n, np.bool_)
     version = np.zeros(n, np.int64)
-    ref_face, tstart, tcount, ref_used = _rebuild_refs(F, face_alive, n, 6 * m)
+    ref_face = np.empty(6 * m, np.int64)
+    tstart = np.empty(n, np.int64)
+    tcount = np.empty(n, np.int64)
+    ref_used = _rebuild_refs(F, face_alive, ref_face, tstart, tcount)
 
-    cap = 2 * m + 16
+    cap = 3 * m + QUEUE_MARGIN
     q = np.array([0, -1, N_BUCKETS, 0], np.int64)
     head = -np.ones(N_BUCKETS, np.int64)
     hnext = np.empty(cap, np.int64)
@@ -394,14 +436,14 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     total_area = W.sum() / 3.0
     floor = 1e-12 * max_error * max_error * max(total_area, 1e-300) / max(m, 1)
     qsum = np.empty(10)
+    edge_q = np.empty(10)
     max_sq = max_error * max_error
     for f in range(m):
         for c in range(3):
             a = F[f, c]
             b = F[f, (c + 1) % 3]
             if a < b and not locked[a] and not locked[b]:
-                hnext, hkey, htag, hfree = _push_edge(Q, W, V, version, max_sq, q, head, hnext, hkey, htag, hfree,
-                                                      floor, a, b)
+                _push_edge(Q, W, V, version, max_sq, edge_q, q, head, hnext, hkey, htag, hfree, floor, a, b)
 
     live = m
     worst = 0.0
@@ -409,13 +451,12 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     na = np.empty(MAX_VALENCE, np.int64)
     nb = np.empty(MAX_VALENCE, np.int64)
     shared = np.empty(MAX_VALENCE, np.int64)
-    newp = np.empty(3)
     fan_ids = np.empty((MAX_VALENCE, 3), np.int64)
     fan_pts = np.empty((MAX_VALENCE, 3, 3))
     fan_n = np.empty((MAX_VALENCE, 3))
-    ring_ids = np.empty(3, np.int64)
-    ring_pts = np.empty((3, 3))
     while live > target:
+        if q[0] + QUEUE_MARGIN > cap:
+            _compact_queue(q, head, hnext, hkey, htag, hfree, vertex_alive, version)
         edge_key, edge_tag = _queue_pop(q, head, hnext, hkey, htag, hfree)
         if edge_key < 0:
             break
@@ -427,7 +468,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
             continue
         for i in range(10):
             qsum[i] = Q[a, i] + Q[b, i]
-        x, y, z, e = _placement(qsum, V[a], V[b])
+        x, y, z, e = _placement(qsum, V, a, b)
         if e > max_sq * (W[a] + W[b]):
             continue
         cost_now = max(e, 2.0 * floor)
@@ -490,8 +531,8 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
         if not link_ok or common != 2 or n_a + n_b - 4 < 3:
             stats[2] += 1
             if tries < MAX_TRIES:
-                hnext, hkey, htag, hfree = _queue_push(q, head, hnext, hkey, htag, hfree, RETRY_FACTOR * cost_now,
-                                                       edge_key, _edge_tag(version, a, b, tries + 1), floor)
+                _queue_push(q, head, hnext, hkey, htag, hfree, RETRY_FACTOR * cost_now, edge_key,
+                            _edge_tag(version, a, b, tries + 1), floor)
             continue
         ok = False
         worst_quality = 1.0
@@ -511,22 +552,21 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
                 if ce > max_sq * (W[a] + W[b]):
                     continue
             ok, worst_quality = _fan_check(cx, cy, cz, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_a,
-                                           nb, n_b, max_error, fan_ids, fan_pts, fan_n, ring_ids, ring_pts, stats)
+                                           nb, n_b, max_error, fan_ids, fan_pts, fan_n, stats)
             if ok:
                 x, y, z, e = cx, cy, cz, ce
                 break
         if not ok:
             stats[3] += 1
             if tries < MAX_TRIES:
-                hnext, hkey, htag, hfree = _queue_push(q, head, hnext, hkey, htag, hfree, RETRY_FACTOR * cost_now,
-                                                       edge_key, _edge_tag(version, a, b, tries + 1), floor)
+                _queue_push(q, head, hnext, hkey, htag, hfree, RETRY_FACTOR * cost_now, edge_key,
+                            _edge_tag(version, a, b, tries + 1), floor)
             continue
         if worst_quality < MIN_QUALITY and tries < MAX_TRIES:
             stats[4] += 1
             penalised = (e + QUALITY_PENALTY * max_sq * (W[a] + W[b])) * (MIN_QUALITY / max(worst_quality, 1e-3))
-            hnext, hkey, htag, hfree = _queue_push(q, head, hnext, hkey, htag, hfree,
-                                                   max(penalised, RETRY_FACTOR * cost_now), edge_key,
-                                                   _edge_tag(version, a, b, tries + 1), floor)
+            _queue_push(q, head, hnext, hkey, htag, hfree, max(penalised, RETRY_FACTOR * cost_now), edge_key,
+                        _edge_tag(version, a, b, tries + 1), floor)
             continue
         stats[1] += 1
         # collapse b into a
@@ -534,7 +574,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
         face_alive[shared[1]] = False
         live -= 2
         if ref_used + tcount[a] + tcount[b] > ref_face.shape[0]:
-            ref_face, tstart, tcount, ref_used = _rebuild_refs(F, face_alive, n, ref_face.shape[0])
+            ref_used = _rebuild_refs(F, face_alive, ref_face, tstart, tcount)
         start = ref_used
         for end in range(2):
             v = a if end == 0 else b
@@ -564,8 +604,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
             v = na[s] if s < n_a else nb[s - n_a]
             if v == a or v == b or not vertex_alive[v] or locked[v]:
                 continue
-            hnext, hkey, htag, hfree = _push_edge(Q, W, V, version, max_sq, q, head, hnext, hkey, htag, hfree, floor,
-                                                  a, v)
+            _push_edge(Q, W, V, version, max_sq, edge_q, q, head, hnext, hkey, htag, hfree, floor, a, v)
     # compact
     remap = -np.ones(n, np.int64)
     count = 0

@@ -97,45 +97,86 @@ def shell_report(vertices, faces) -> ShellReport:
     return ShellReport(int(n_shells), bool(closed), boundary, nonmanifold, misoriented, volumes, genus, face_shell)
 
 
-@njit(cache=True)
-def _segment_crosses(p, q, a, b, c):
-    """Whether segment pq crosses the interior of triangle abc.
+@njit(cache=True, inline="always")
+def _segment_crosses(px, py, pz, qx, qy, qz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Whether segment pq crosses the interior of triangle abc (all corners as scalars, mm).
 
     Touching (an end point within 1e-9 of the local length of the plane, or
     the crossing within that of the triangle's border) does not count.
     """
-    ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    vx, vy, vz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    vx, vy, vz = cx - ax, cy - ay, cz - az
     nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
     nn = np.sqrt(nx * nx + ny * ny + nz * nz)
     if nn == 0.0:
         return False
-    dp = (nx * (p[0] - a[0]) + ny * (p[1] - a[1]) + nz * (p[2] - a[2])) / nn
-    dq = (nx * (q[0] - a[0]) + ny * (q[1] - a[1]) + nz * (q[2] - a[2])) / nn
+    dp = (nx * (px - ax) + ny * (py - ay) + nz * (pz - az)) / nn
+    dq = (nx * (qx - ax) + ny * (qy - ay) + nz * (qz - az)) / nn
     length = max(np.sqrt(ux * ux + uy * uy + uz * uz), np.sqrt(vx * vx + vy * vy + vz * vz),
-                 np.sqrt((q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 + (q[2] - p[2]) ** 2))
+                 np.sqrt((qx - px) ** 2 + (qy - py) ** 2 + (qz - pz) ** 2))
     tol = 1e-9 * length
     if abs(dp) <= tol or abs(dq) <= tol or (dp > 0.0) == (dq > 0.0):
         return False
     t = dp / (dp - dq)
-    x = p[0] + t * (q[0] - p[0])
-    y = p[1] + t * (q[1] - p[1])
-    z = p[2] + t * (q[2] - p[2])
+    x = px + t * (qx - px)
+    y = py + t * (qy - py)
+    z = pz + t * (qz - pz)
     inv = 1.0 / (nn * nn)
-    bx, by, bz = b[0] - x, b[1] - y, b[2] - z
-    cx, cy, cz = c[0] - x, c[1] - y, c[2] - z
-    ax, ay, az = a[0] - x, a[1] - y, a[2] - z
-    wa = ((by * cz - bz * cy) * nx + (bz * cx - bx * cz) * ny + (bx * cy - by * cx) * nz) * inv
-    wb = ((cy * az - cz * ay) * nx + (cz * ax - cx * az) * ny + (cx * ay - cy * ax) * nz) * inv
+    b_x, b_y, b_z = bx - x, by - y, bz - z
+    c_x, c_y, c_z = cx - x, cy - y, cz - z
+    a_x, a_y, a_z = ax - x, ay - y, az - z
+    wa = ((b_y * c_z - b_z * c_y) * nx + (b_z * c_x - b_x * c_z) * ny + (b_x * c_y - b_y * c_x) * nz) * inv
+    wb = ((c_y * a_z - c_z * a_y) * nx + (c_z * a_x - c_x * a_z) * ny + (c_x * a_y - c_y * a_x) * nz) * inv
     wc = 1.0 - wa - wb
     return wa > 1e-9 and wb > 1e-9 and wc > 1e-9
 
 
 @njit(cache=True, inline="always")
-def _normal(p):
-    ux, uy, uz = p[1, 0] - p[0, 0], p[1, 1] - p[0, 1], p[1, 2] - p[0, 2]
-    vx, vy, vz = p[2, 0] - p[0, 0], p[2, 1] - p[0, 1], p[2, 2] - p[0, 2]
-    return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+def _edge_crosses(ip, iq, j0, j1, j2, px, py, pz, qx, qy, qz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Edge (ip, iq) at p, q against triangle (j0, j1, j2) at a, b, c; an edge through a shared corner does not."""
+    if ip == j0 or ip == j1 or ip == j2 or iq == j0 or iq == j1 or iq == j2:
+        return False
+    return _segment_crosses(px, py, pz, qx, qy, qz, ax, ay, az, bx, by, bz, cx, cy, cz)
+
+
+@njit(cache=True, inline="always")
+def _corners_cross(a0x, a0y, a0z, a1x, a1y, a1z, a2x, a2y, a2z, ia0, ia1, ia2,
+                   b0x, b0y, b0z, b1x, b1y, b1z, b2x, b2y, b2z, ib0, ib1, ib2):
+    """``triangles_cross`` on corners given as scalars (no arrays, so no views in hot loops)."""
+    shared = 0
+    for i in (ia0, ia1, ia2):
+        if i == ib0:
+            shared += 1
+        if i == ib1:
+            shared += 1
+        if i == ib2:
+            shared += 1
+    if shared >= 2:
+        ux, uy, uz = a1x - a0x, a1y - a0y, a1z - a0z
+        vx, vy, vz = a2x - a0x, a2y - a0y, a2z - a0z
+        ax, ay, az = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        ux, uy, uz = b1x - b0x, b1y - b0y, b1z - b0z
+        vx, vy, vz = b2x - b0x, b2y - b0y, b2z - b0z
+        bx, by, bz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        la = np.sqrt(ax * ax + ay * ay + az * az)
+        lb = np.sqrt(bx * bx + by * by + bz * bz)
+        return la > 0 and lb > 0 and (ax * bx + ay * by + az * bz) < -0.9999 * la * lb
+    if (max(a0x, a1x, a2x) < min(b0x, b1x, b2x) or max(b0x, b1x, b2x) < min(a0x, a1x, a2x)
+            or max(a0y, a1y, a2y) < min(b0y, b1y, b2y) or max(b0y, b1y, b2y) < min(a0y, a1y, a2y)
+            or max(a0z, a1z, a2z) < min(b0z, b1z, b2z) or max(b0z, b1z, b2z) < min(a0z, a1z, a2z)):
+        return False
+    return (_edge_crosses(ia0, ia1, ib0, ib1, ib2, a0x, a0y, a0z, a1x, a1y, a1z,
+                          b0x, b0y, b0z, b1x, b1y, b1z, b2x, b2y, b2z)
+            or _edge_crosses(ia1, ia2, ib0, ib1, ib2, a1x, a1y, a1z, a2x, a2y, a2z,
+                             b0x, b0y, b0z, b1x, b1y, b1z, b2x, b2y, b2z)
+            or _edge_crosses(ia2, ia0, ib0, ib1, ib2, a2x, a2y, a2z, a0x, a0y, a0z,
+                             b0x, b0y, b0z, b1x, b1y, b1z, b2x, b2y, b2z)
+            or _edge_crosses(ib0, ib1, ia0, ia1, ia2, b0x, b0y, b0z, b1x, b1y, b1z,
+                             a0x, a0y, a0z, a1x, a1y, a1z, a2x, a2y, a2z)
+            or _edge_crosses(ib1, ib2, ia0, ia1, ia2, b1x, b1y, b1z, b2x, b2y, b2z,
+                             a0x, a0y, a0z, a1x, a1y, a1z, a2x, a2y, a2z)
+            or _edge_crosses(ib2, ib0, ia0, ia1, ia2, b2x, b2y, b2z, b0x, b0y, b0z,
+                             a0x, a0y, a0z, a1x, a1y, a1z, a2x, a2y, a2z))
 
 
 @njit(cache=True)
@@ -155,46 +196,21 @@ def triangles_cross(pa, ia, pb, ib):
         An edge of one crosses the other (edges through a shared corner
         excepted), or, for two faces on one edge, they fold onto each other.
     """
-    shared = 0
-    for i in range(3):
-        for j in range(3):
-            if ia[i] == ib[j]:
-                shared += 1
-    if shared >= 2:
-        ax, ay, az = _normal(pa)
-        bx, by, bz = _normal(pb)
-        la = np.sqrt(ax * ax + ay * ay + az * az)
-        lb = np.sqrt(bx * bx + by * by + bz * bz)
-        return la > 0 and lb > 0 and (ax * bx + ay * by + az * bz) < -0.9999 * la * lb
-    for c in range(3):
-        if (max(pa[0, c], pa[1, c], pa[2, c]) < min(pb[0, c], pb[1, c], pb[2, c])
-                or max(pb[0, c], pb[1, c], pb[2, c]) < min(pa[0, c], pa[1, c], pa[2, c])):
-            return False
-    for e in range(3):
-        p = ia[e]
-        q = ia[(e + 1) % 3]
-        if p == ib[0] or p == ib[1] or p == ib[2] or q == ib[0] or q == ib[1] or q == ib[2]:
-            continue
-        if _segment_crosses(pa[e], pa[(e + 1) % 3], pb[0], pb[1], pb[2]):
-            return True
-    for e in range(3):
-        p = ib[e]
-        q = ib[(e + 1) % 3]
-        if p == ia[0] or p == ia[1] or p == ia[2] or q == ia[0] or q == ia[1] or q == ia[2]:
-            continue
-        if _segment_crosses(pb[e], pb[(e + 1) % 3], pa[0], pa[1], pa[2]):
-            return True
-    return False
+    return _corners_cross(pa[0, 0], pa[0, 1], pa[0, 2], pa[1, 0], pa[1, 1], pa[1, 2], pa[2, 0], pa[2, 1], pa[2, 2],
+                          ia[0], ia[1], ia[2],
+                          pb[0, 0], pb[0, 1], pb[0, 2], pb[1, 0], pb[1, 1], pb[1, 2], pb[2, 0], pb[2, 1], pb[2, 2],
+                          ib[0], ib[1], ib[2])
 
 
-@njit(cache=True)
-def _pair_intersects(V, fa, fb):
-    pa = np.empty((3, 3))
-    pb = np.empty((3, 3))
-    for c in range(3):
-        pa[c] = V[fa[c]]
-        pb[c] = V[fb[c]]
-    return triangles_cross(pa, fa, pb, fb)
+@njit(cache=True, inline="always")
+def faces_cross(V, F, f, g):
+    """``triangles_cross`` of faces f and g of the mesh (V (n, 3) mm, F (m, 3)), read in place."""
+    a0, a1, a2 = F[f, 0], F[f, 1], F[f, 2]
+    b0, b1, b2 = F[g, 0], F[g, 1], F[g, 2]
+    return _corners_cross(V[a0, 0], V[a0, 1], V[a0, 2], V[a1, 0], V[a1, 1], V[a1, 2], V[a2, 0], V[a2, 1], V[a2, 2],
+                          a0, a1, a2,
+                          V[b0, 0], V[b0, 1], V[b0, 2], V[b1, 0], V[b1, 1], V[b1, 2], V[b2, 0], V[b2, 1], V[b2, 2],
+                          b0, b1, b2)
 
 
 @njit(cache=True, parallel=True)
@@ -222,7 +238,7 @@ def _self_intersections(V, F, order, nmin, nmax, left, right, start, count):
                     j = order[p]
                     if j <= i:
                         continue
-                    if _pair_intersects(V, fa, F[j]):
+                    if faces_cross(V, F, i, j):
                         flagged[i] = True
                         flagged[j] = True
             else:
