@@ -142,16 +142,16 @@ def build_bvh(triangles, leaf_size: int = LEAF_SIZE) -> TriangleBVH:
 
 
 @njit(cache=True, inline="always")
-def closest_point_feature(px, py, pz, tri):
-    """Closest point of triangle ``tri`` (3, 3) to point p, and the feature it lies on.
+def closest_point_feature(px, py, pz, tris, t):
+    """Closest point of triangle ``tris[t]`` (tris: (m, 3, 3), mm) to point p, and the feature it lies on.
 
     Ericson, Real-Time Collision Detection, 5.1.5. The feature code is 0 for
     the interior, 1, 2, 3 for corners 0, 1, 2 and 4, 5, 6 for the edges
     (0, 1), (1, 2), (2, 0).
     """
-    ax, ay, az = tri[0, 0], tri[0, 1], tri[0, 2]
-    bx, by, bz = tri[1, 0], tri[1, 1], tri[1, 2]
-    cx, cy, cz = tri[2, 0], tri[2, 1], tri[2, 2]
+    ax, ay, az = tris[t, 0, 0], tris[t, 0, 1], tris[t, 0, 2]
+    bx, by, bz = tris[t, 1, 0], tris[t, 1, 1], tris[t, 1, 2]
+    cx, cy, cz = tris[t, 2, 0], tris[t, 2, 1], tris[t, 2, 2]
     abx, aby, abz = bx - ax, by - ay, bz - az
     acx, acy, acz = cx - ax, cy - ay, cz - az
     apx, apy, apz = px - ax, py - ay, pz - az
@@ -193,10 +193,11 @@ def closest_point_feature(px, py, pz, tri):
 
 
 @njit(cache=True, inline="always")
-def _box_distance_sq(px, py, pz, bmin, bmax):
-    dx = max(bmin[0] - px, 0.0, px - bmax[0])
-    dy = max(bmin[1] - py, 0.0, py - bmax[1])
-    dz = max(bmin[2] - pz, 0.0, pz - bmax[2])
+def _box_distance_sq(px, py, pz, nmin, nmax, node):
+    """Squared distance from p to the box of BVH node ``node`` (corners ``nmin[node]``, ``nmax[node]``)."""
+    dx = max(nmin[node, 0] - px, 0.0, px - nmax[node, 0])
+    dy = max(nmin[node, 1] - py, 0.0, py - nmax[node, 1])
+    dz = max(nmin[node, 2] - pz, 0.0, pz - nmax[node, 2])
     return dx * dx + dy * dy + dz * dz
 
 
@@ -219,11 +220,11 @@ def _closest_points(points, tris, nmin, nmax, left, right, start, count, max_dis
         while top > 0:
             top -= 1
             node = stack[top]
-            if _box_distance_sq(px, py, pz, nmin[node], nmax[node]) >= best:
+            if _box_distance_sq(px, py, pz, nmin, nmax, node) >= best:
                 continue
             if left[node] < 0:
                 for p in range(start[node], start[node] + count[node]):
-                    cx, cy, cz, code = closest_point_feature(px, py, pz, tris[p])
+                    cx, cy, cz, code = closest_point_feature(px, py, pz, tris, p)
                     d = (cx - px) ** 2 + (cy - py) ** 2 + (cz - pz) ** 2
                     if d < best:
                         best = d
@@ -233,8 +234,8 @@ def _closest_points(points, tris, nmin, nmax, left, right, start, count, max_dis
             else:
                 a = left[node]
                 b = right[node]
-                da = _box_distance_sq(px, py, pz, nmin[a], nmax[a])
-                db = _box_distance_sq(px, py, pz, nmin[b], nmax[b])
+                da = _box_distance_sq(px, py, pz, nmin, nmax, a)
+                db = _box_distance_sq(px, py, pz, nmin, nmax, b)
                 if top + 2 > stack.shape[0]:
                     grown = np.empty(stack.shape[0] * 2, np.int64)
                     grown[:top] = stack[:top]

@@ -126,7 +126,7 @@ def _band_scan(tris, normals, tri_list, chunk_start, chunk_edges, origin, h, sha
                         plane = nrm[0] * (px - tri[0, 0]) + nrm[1] * (py - tri[0, 1]) + nrm[2] * (pz - tri[0, 2])
                         if plane * plane >= dist2[flat]:
                             continue
-                        cx, cy, cz, _ = closest_point_feature(px, py, pz, tri)
+                        cx, cy, cz, _ = closest_point_feature(px, py, pz, tris, t)
                         d = (cx - px) ** 2 + (cy - py) ** 2 + (cz - pz) ** 2
                         if d < dist2[flat]:
                             dist2[flat] = d
@@ -146,7 +146,7 @@ def _band_features(flat, tri_of_band, tris, origin, h, shape):
         j = (f // nz) % ny
         k = f % nz
         cx, cy, cz, code = closest_point_feature(origin[0] + h * i, origin[1] + h * j, origin[2] + h * k,
-                                                 tris[tri_of_band[q]])
+                                                 tris, tri_of_band[q])
         closest[q, 0] = cx
         closest[q, 1] = cy
         closest[q, 2] = cz
@@ -391,8 +391,8 @@ def _apply_region_sign(sdf, regions, region_sign):
 
 
 @njit(cache=True, inline="always")
-def _triangle_distance_sq(px, py, pz, tri):
-    cx, cy, cz, _ = closest_point_feature(px, py, pz, tri)
+def _triangle_distance_sq(px, py, pz, tris, t):
+    cx, cy, cz, _ = closest_point_feature(px, py, pz, tris, t)
     return (px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2
 
 
@@ -407,7 +407,7 @@ def _distance_to_labels(tri_grid, tris, origin, h, shape, out):
         j = (f // nz) % ny
         k = f % nz
         out[f] = np.sqrt(_triangle_distance_sq(origin[0] + h * i, origin[1] + h * j, origin[2] + h * k,
-                                               tris[tri_grid[f]]))
+                                               tris, tri_grid[f]))
 
 
 @njit(cache=True, parallel=True)
@@ -454,7 +454,7 @@ def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_o
                                 cand = tri_grid[(ii * ny + jj) * nz + kk]
                                 if cand == best_tri:
                                     continue
-                                d = _triangle_distance_sq(px, py, pz, tris[cand])
+                                d = _triangle_distance_sq(px, py, pz, tris, cand)
                                 if d < best_sq:
                                     best_sq = d
                                     best_tri = cand

@@ -127,10 +127,11 @@ def build_winding_tree(triangles) -> WindingTree:
 
 
 @njit(cache=True, inline="always")
-def _solid_angle(tri, px, py, pz):
-    ax, ay, az = tri[0, 0] - px, tri[0, 1] - py, tri[0, 2] - pz
-    bx, by, bz = tri[1, 0] - px, tri[1, 1] - py, tri[1, 2] - pz
-    cx, cy, cz = tri[2, 0] - px, tri[2, 1] - py, tri[2, 2] - pz
+def _solid_angle(tris, t, px, py, pz):
+    """Signed solid angle of triangle ``tris[t]`` seen from p (Van Oosterom & Strackee)."""
+    ax, ay, az = tris[t, 0, 0] - px, tris[t, 0, 1] - py, tris[t, 0, 2] - pz
+    bx, by, bz = tris[t, 1, 0] - px, tris[t, 1, 1] - py, tris[t, 1, 2] - pz
+    cx, cy, cz = tris[t, 2, 0] - px, tris[t, 2, 1] - py, tris[t, 2, 2] - pz
     la = np.sqrt(ax * ax + ay * ay + az * az)
     lb = np.sqrt(bx * bx + by * by + bz * bz)
     lc = np.sqrt(cx * cx + cy * cy + cz * cz)
@@ -161,15 +162,14 @@ def _winding_numbers(points, tris, left, right, start, count, centre, radius, no
                 inv3 = 1.0 / (dist * dist * dist)
                 first = (rx * normal_sum[node, 0] + ry * normal_sum[node, 1] + rz * normal_sum[node, 2]) * inv3
                 ux, uy, uz = rx / dist, ry / dist, rz / dist
-                m = moment[node]
-                trace = m[0, 0] + m[1, 1] + m[2, 2]
-                quad = (ux * (m[0, 0] * ux + m[0, 1] * uy + m[0, 2] * uz)
-                        + uy * (m[1, 0] * ux + m[1, 1] * uy + m[1, 2] * uz)
-                        + uz * (m[2, 0] * ux + m[2, 1] * uy + m[2, 2] * uz))
+                trace = moment[node, 0, 0] + moment[node, 1, 1] + moment[node, 2, 2]
+                quad = (ux * (moment[node, 0, 0] * ux + moment[node, 0, 1] * uy + moment[node, 0, 2] * uz)
+                        + uy * (moment[node, 1, 0] * ux + moment[node, 1, 1] * uy + moment[node, 1, 2] * uz)
+                        + uz * (moment[node, 2, 0] * ux + moment[node, 2, 1] * uy + moment[node, 2, 2] * uz))
                 total += first + (trace - 3.0 * quad) * inv3
             elif left[node] < 0:
                 for p in range(start[node], start[node] + count[node]):
-                    total += _solid_angle(tris[p], px, py, pz)
+                    total += _solid_angle(tris, p, px, py, pz)
             else:
                 if top + 2 > stack.shape[0]:
                     grown = np.empty(stack.shape[0] * 2, np.int64)
