@@ -417,28 +417,51 @@ def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_o
     Nodes farther than ``limit`` (mm) are copied unchanged, and so are the (i, j)
     rows not marked in ``active_rows`` ((nx, ny) bool: rows next to a change of
     the previous sweep, where nothing else can change). ``changed_rows`` is set
-    where a node of the row took another triangle.
+    where a node of the row took another triangle. Within a row, the nodes whose
+    26 neighbours all carry their own triangle are found first, by whole-row
+    comparisons (xor of triangle ids, which vectorises); only the others compute distances, once per distinct
+    neighbouring triangle.
     """
     nx, ny, nz = shape[0], shape[1], shape[2]
     for i_ in prange(nx):
         i = np.int64(i_)
         px = origin[0] + h * i
+        differs = np.empty(nz, tri_grid.dtype)
+        seen = np.empty(27, tri_grid.dtype)
         for j in range(ny):
             changed_rows[i, j] = False
+            row = (i * ny + j) * nz
             if not active_rows[i, j]:
                 for k in range(nz):
-                    f = (i * ny + j) * nz + k
-                    tri_out[f] = tri_grid[f]
-                    dist_out[f] = dist[f]
+                    tri_out[row + k] = tri_grid[row + k]
+                    dist_out[row + k] = dist[row + k]
                 continue
+            differs[:] = 0
+            here = tri_grid[row:row + nz]
+            for di in range(-1, 2):
+                ii = i + di
+                if ii < 0 or ii >= nx:
+                    continue
+                for dj in range(-1, 2):
+                    jj = j + dj
+                    if jj < 0 or jj >= ny:
+                        continue
+                    other = tri_grid[(ii * ny + jj) * nz:(ii * ny + jj + 1) * nz]
+                    for k in range(nz - 1):
+                        differs[k] |= other[k + 1] ^ here[k]
+                    for k in range(nz):
+                        differs[k] |= other[k] ^ here[k]
+                    for k in range(1, nz):
+                        differs[k] |= other[k - 1] ^ here[k]
             py = origin[1] + h * j
             for k in range(nz):
-                f = (i * ny + j) * nz + k
+                f = row + k
                 best_tri = tri_grid[f]
                 best = dist[f]
-                if best <= limit:
+                if differs[k] != 0 and best <= limit:
                     pz = origin[2] + h * k
                     best_sq = best * best
+                    n_seen = 0
                     for di in range(-1, 2):
                         ii = i + di
                         if ii < 0 or ii >= nx:
@@ -454,6 +477,15 @@ def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_o
                                 cand = tri_grid[(ii * ny + jj) * nz + kk]
                                 if cand == best_tri:
                                     continue
+                                repeat = False
+                                for t in range(n_seen):
+                                    if seen[t] == cand:
+                                        repeat = True
+                                        break
+                                if repeat:
+                                    continue
+                                seen[n_seen] = cand
+                                n_seen += 1
                                 d = _triangle_distance_sq(px, py, pz, tris, cand)
                                 if d < best_sq:
                                     best_sq = d
