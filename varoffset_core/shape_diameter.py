@@ -203,7 +203,8 @@ def robust_thickness(lengths, cos_theta):
 
 
 @njit(cache=True, parallel=True)
-def _gaussian(points, normals, values, order, cell_start, cell_of, dims, sigma):
+def _gaussian(points, normals, values, cell_start, cell_of, dims, sigma):
+    """Gaussian-weighted means over samples sorted by cell (cell c holds cell_start[c]:cell_start[c + 1])."""
     n = points.shape[0]
     out = np.full(n, np.nan)
     cut2 = (3.0 * sigma) ** 2
@@ -219,8 +220,7 @@ def _gaussian(points, normals, values, order, cell_start, cell_of, dims, sigma):
             for ay in range(max(cy - 1, 0), min(cy + 2, dims[1])):
                 for az in range(max(cz - 1, 0), min(cz + 2, dims[2])):
                     c = (ax * dims[1] + ay) * dims[2] + az
-                    for p in range(cell_start[c], cell_start[c + 1]):
-                        j = order[p]
+                    for j in range(cell_start[c], cell_start[c + 1]):
                         v = values[j]
                         if v != v:
                             continue
@@ -264,10 +264,14 @@ def smooth_thickness(points, normals, values, sigma: float):
     dims = ijk.max(axis=0) + 1
     cell_of = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     order = np.argsort(cell_of, kind="stable")
-    cell_start = np.searchsorted(cell_of[order], np.arange(int(np.prod(dims)) + 1))
-    return _gaussian(points, np.ascontiguousarray(normals, dtype=np.float64),
-                     np.asarray(values, dtype=np.float64), order, cell_start.astype(np.int64), cell_of,
-                     dims.astype(np.int64), float(sigma))
+    cell_sorted = cell_of[order]
+    cell_start = np.searchsorted(cell_sorted, np.arange(int(np.prod(dims)) + 1))
+    smoothed = _gaussian(points[order], np.asarray(normals, dtype=np.float64)[order],
+                         np.asarray(values, dtype=np.float64)[order], cell_start.astype(np.int64), cell_sorted,
+                         dims.astype(np.int64), float(sigma))
+    out = np.empty_like(smoothed)
+    out[order] = smoothed
+    return out
 
 
 def shape_diameter(part, samples, voxel_size: float, rays: int = 25, cone_angle_deg: float = 120.0,
