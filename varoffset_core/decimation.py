@@ -700,8 +700,12 @@ def _decimate_in_halves(vertices, faces, target, max_error):
     q_full, w_full = vertex_quadrics(vertices, faces)
     halves = []
     for sel in (left, right):
-        used, local = np.unique(faces[sel], return_inverse=True)
-        halves.append((used, local.reshape(-1, 3)))
+        in_half = np.zeros(len(vertices), bool)
+        in_half[faces[sel].ravel()] = True
+        used = np.flatnonzero(in_half)
+        local_of = np.empty(len(vertices), np.int64)
+        local_of[used] = np.arange(used.size)
+        halves.append((used, local_of[faces[sel]]))
     share = target * 0.5 * (1.0 - seam.mean())
 
     def run(half):
