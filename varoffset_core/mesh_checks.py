@@ -97,7 +97,7 @@ def shell_report(vertices, faces) -> ShellReport:
     return ShellReport(int(n_shells), bool(closed), boundary, nonmanifold, misoriented, volumes, genus, face_shell)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _segment_crosses(px, py, pz, qx, qy, qz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Whether segment pq crosses the interior of triangle abc (all corners as scalars, mm).
 
@@ -139,10 +139,14 @@ def _edge_crosses(ip, iq, j0, j1, j2, px, py, pz, qx, qy, qz, ax, ay, az, bx, by
     return _segment_crosses(px, py, pz, qx, qy, qz, ax, ay, az, bx, by, bz, cx, cy, cz)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _corners_cross(a0x, a0y, a0z, a1x, a1y, a1z, a2x, a2y, a2z, ia0, ia1, ia2,
                    b0x, b0y, b0z, b1x, b1y, b1z, b2x, b2y, b2z, ib0, ib1, ib2):
-    """``triangles_cross`` on corners given as scalars (no arrays, so no views in hot loops)."""
+    """``triangles_cross`` on corners given as scalars (no arrays, so no views in hot loops).
+
+    Compiled once and called (not inlined): its six edge tests would otherwise be copied into every
+    caller, which multiplied the decimation kernel's compile time.
+    """
     shared = 0
     for i in (ia0, ia1, ia2):
         if i == ib0:
