@@ -410,6 +410,23 @@ def _distance_to_labels(tri_grid, tris, origin, h, shape, out):
                                                tris, tri_grid[f]))
 
 
+@njit(cache=True, inline="always")
+def _neighbour_rows(i, j, nx, ny, nz, rows):
+    """Flat starts of the (i + di, j + dj) rows inside the grid, di and dj in -1..1 in that order; their count."""
+    n_rows = 0
+    for di in range(-1, 2):
+        ii = i + di
+        if ii < 0 or ii >= nx:
+            continue
+        for dj in range(-1, 2):
+            jj = j + dj
+            if jj < 0 or jj >= ny:
+                continue
+            rows[n_rows] = (ii * ny + jj) * nz
+            n_rows += 1
+    return n_rows
+
+
 @njit(cache=True, parallel=True)
 def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_out, active_rows, changed_rows):
     """One Jacobi sweep: a node takes a neighbour's triangle (26-neighbourhood) when that one is closer.
@@ -428,6 +445,7 @@ def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_o
         px = origin[0] + h * i
         differs = np.empty(nz, tri_grid.dtype)
         seen = np.empty(27, tri_grid.dtype)
+        rows = np.empty(9, np.int64)
         for j in range(ny):
             changed_rows[i, j] = False
             row = (i * ny + j) * nz
@@ -436,23 +454,17 @@ def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_o
                     tri_out[row + k] = tri_grid[row + k]
                     dist_out[row + k] = dist[row + k]
                 continue
+            n_rows = _neighbour_rows(i, j, nx, ny, nz, rows)
             differs[:] = 0
             here = tri_grid[row:row + nz]
-            for di in range(-1, 2):
-                ii = i + di
-                if ii < 0 or ii >= nx:
-                    continue
-                for dj in range(-1, 2):
-                    jj = j + dj
-                    if jj < 0 or jj >= ny:
-                        continue
-                    other = tri_grid[(ii * ny + jj) * nz:(ii * ny + jj + 1) * nz]
-                    for k in range(nz - 1):
-                        differs[k] |= other[k + 1] ^ here[k]
-                    for k in range(nz):
-                        differs[k] |= other[k] ^ here[k]
-                    for k in range(1, nz):
-                        differs[k] |= other[k - 1] ^ here[k]
+            for r in range(n_rows):
+                other = tri_grid[rows[r]:rows[r] + nz]
+                for k in range(nz - 1):
+                    differs[k] |= other[k + 1] ^ here[k]
+                for k in range(nz):
+                    differs[k] |= other[k] ^ here[k]
+                for k in range(1, nz):
+                    differs[k] |= other[k - 1] ^ here[k]
             py = origin[1] + h * j
             for k in range(nz):
                 f = row + k
@@ -462,34 +474,24 @@ def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_o
                     pz = origin[2] + h * k
                     best_sq = best * best
                     n_seen = 0
-                    for di in range(-1, 2):
-                        ii = i + di
-                        if ii < 0 or ii >= nx:
-                            continue
-                        for dj in range(-1, 2):
-                            jj = j + dj
-                            if jj < 0 or jj >= ny:
+                    for r in range(n_rows):
+                        for kk in range(max(k - 1, 0), min(k + 2, nz)):
+                            cand = tri_grid[rows[r] + kk]
+                            if cand == best_tri:
                                 continue
-                            for dk in range(-1, 2):
-                                kk = k + dk
-                                if kk < 0 or kk >= nz:
-                                    continue
-                                cand = tri_grid[(ii * ny + jj) * nz + kk]
-                                if cand == best_tri:
-                                    continue
-                                repeat = False
-                                for t in range(n_seen):
-                                    if seen[t] == cand:
-                                        repeat = True
-                                        break
-                                if repeat:
-                                    continue
-                                seen[n_seen] = cand
-                                n_seen += 1
-                                d = _triangle_distance_sq(px, py, pz, tris, cand)
-                                if d < best_sq:
-                                    best_sq = d
-                                    best_tri = cand
+                            repeat = False
+                            for t in range(n_seen):
+                                if seen[t] == cand:
+                                    repeat = True
+                                    break
+                            if repeat:
+                                continue
+                            seen[n_seen] = cand
+                            n_seen += 1
+                            d = _triangle_distance_sq(px, py, pz, tris, cand)
+                            if d < best_sq:
+                                best_sq = d
+                                best_tri = cand
                     best = np.sqrt(best_sq)
                 if best_tri != tri_grid[f]:
                     changed_rows[i, j] = True
