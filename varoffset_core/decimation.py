@@ -41,7 +41,7 @@ import os
 import numpy as np
 from numba import njit
 
-from .mesh_checks import _corners_cross
+from .mesh_checks import _corners_cross, corner_normal
 
 FLIP_COS = 0.2
 FOLD_COS = -0.5
@@ -216,9 +216,7 @@ def _push_edge(Q, W, V, version, max_sq, edge_q, q, head, nxt, key, tag, free, f
 def _face_normal(V, F, f):
     """Cross product of face f's edges (twice its area, along its normal), read from V and F in place."""
     i0, i1, i2 = F[f, 0], F[f, 1], F[f, 2]
-    ux, uy, uz = V[i1, 0] - V[i0, 0], V[i1, 1] - V[i0, 1], V[i1, 2] - V[i0, 2]
-    vx, vy, vz = V[i2, 0] - V[i0, 0], V[i2, 1] - V[i0, 1], V[i2, 2] - V[i0, 2]
-    return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    return corner_normal(V[i0, 0], V[i0, 1], V[i0, 2], V[i1, 0], V[i1, 1], V[i1, 2], V[i2, 0], V[i2, 1], V[i2, 2])
 
 
 @njit(cache=True)
@@ -314,12 +312,8 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
             p0x, p0y, p0z = _moved(i0, v, x, y, z, q0x, q0y, q0z)
             p1x, p1y, p1z = _moved(i1, v, x, y, z, q1x, q1y, q1z)
             p2x, p2y, p2z = _moved(i2, v, x, y, z, q2x, q2y, q2z)
-            ux, uy, uz = q1x - q0x, q1y - q0y, q1z - q0z
-            wx, wy, wz = q2x - q0x, q2y - q0y, q2z - q0z
-            ox, oy, oz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
-            ux, uy, uz = p1x - p0x, p1y - p0y, p1z - p0z
-            wx, wy, wz = p2x - p0x, p2y - p0y, p2z - p0z
-            nx, ny, nz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+            ox, oy, oz = corner_normal(q0x, q0y, q0z, q1x, q1y, q1z, q2x, q2y, q2z)
+            nx, ny, nz = corner_normal(p0x, p0y, p0z, p1x, p1y, p1z, p2x, p2y, p2z)
             lo = np.sqrt(ox * ox + oy * oy + oz * oz)
             ln = np.sqrt(nx * nx + ny * ny + nz * nz)
             if lo == 0.0 or ln <= 1e-12 * lo:

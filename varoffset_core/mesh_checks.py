@@ -97,6 +97,14 @@ def shell_report(vertices, faces) -> ShellReport:
     return ShellReport(int(n_shells), bool(closed), boundary, nonmanifold, misoriented, volumes, genus, face_shell)
 
 
+@njit(cache=True, inline="always")
+def corner_normal(ax, ay, az, bx, by, bz, cx, cy, cz):
+    """(b − a) × (c − a): the normal of triangle abc times twice its area (corners as scalars)."""
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    vx, vy, vz = cx - ax, cy - ay, cz - az
+    return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+
+
 @njit(cache=True)
 def _segment_crosses(px, py, pz, qx, qy, qz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Whether segment pq crosses the interior of triangle abc (all corners as scalars, mm).
@@ -156,12 +164,8 @@ def _corners_cross(a0x, a0y, a0z, a1x, a1y, a1z, a2x, a2y, a2z, ia0, ia1, ia2,
         if i == ib2:
             shared += 1
     if shared >= 2:
-        ux, uy, uz = a1x - a0x, a1y - a0y, a1z - a0z
-        vx, vy, vz = a2x - a0x, a2y - a0y, a2z - a0z
-        ax, ay, az = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-        ux, uy, uz = b1x - b0x, b1y - b0y, b1z - b0z
-        vx, vy, vz = b2x - b0x, b2y - b0y, b2z - b0z
-        bx, by, bz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        ax, ay, az = corner_normal(a0x, a0y, a0z, a1x, a1y, a1z, a2x, a2y, a2z)
+        bx, by, bz = corner_normal(b0x, b0y, b0z, b1x, b1y, b1z, b2x, b2y, b2z)
         la = np.sqrt(ax * ax + ay * ay + az * az)
         lb = np.sqrt(bx * bx + by * by + bz * bz)
         return la > 0 and lb > 0 and (ax * bx + ay * by + az * bz) < -0.9999 * la * lb
