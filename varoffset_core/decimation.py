@@ -41,7 +41,7 @@ import os
 import numpy as np
 from numba import njit
 
-from .mesh_checks import _corners_cross, corner_normal
+from .mesh_checks import corners_cross, corner_normal
 
 FLIP_COS = 0.2
 FOLD_COS = -0.5
@@ -120,13 +120,22 @@ def _bucket(c, floor):
     return min(k, N_BUCKETS - 1)
 
 
+@njit(cache=True, inline="always")
+def _entry_current(k, t, vertex_alive, version):
+    """Whether queue entry (key k, tag t) still stands for a live edge at its current versions."""
+    lo = k >> 32
+    hi = k & 0xFFFFFFFF
+    return vertex_alive[lo] and vertex_alive[hi] and (t >> 2) == version[lo] + version[hi]
+
+
 @njit(cache=True)
 def _compact_queue(q, head, nxt, key, tag, free, vertex_alive, version):
     """Drop the stale entries of the queue in place (those of dead vertices or out-of-date versions).
 
     Every edge has at most one entry that is not stale, so with room for three entries per face
     the queue never needs to grow; its arrays are never replaced, which keeps the hot loop free of
-    reference counting.
+    reference counting. (Should a mesh that is not a closed two-manifold ever leave too little
+    room, the collapse loop stops rather than write past the arrays.)
     """
     n_keep = 0
     keep_key = np.empty(q[3], np.int64)
@@ -136,9 +145,7 @@ def _compact_queue(q, head, nxt, key, tag, free, vertex_alive, version):
         slot = head[bucket]
         while slot >= 0:
             k = key[slot]
-            lo = k >> 32
-            hi = k & 0xFFFFFFFF
-            if vertex_alive[lo] and vertex_alive[hi] and (tag[slot] >> 2) == version[lo] + version[hi]:
+            if _entry_current(k, tag[slot], vertex_alive, version):
                 keep_key[n_keep] = k
                 keep_tag[n_keep] = tag[slot]
                 keep_bucket[n_keep] = bucket
@@ -262,19 +269,19 @@ def _tri_quality(ax, ay, az, bx, by, bz, cx, cy, cz, twice_area):
 @njit(cache=True, inline="always")
 def _fan_faces_cross(P, I, s, t):
     """Whether new fan faces s and t (corners ``P`` (k, 3, 3) mm, ids ``I`` (k, 3)) cross."""
-    return _corners_cross(P[s, 0, 0], P[s, 0, 1], P[s, 0, 2], P[s, 1, 0], P[s, 1, 1], P[s, 1, 2],
-                          P[s, 2, 0], P[s, 2, 1], P[s, 2, 2], I[s, 0], I[s, 1], I[s, 2],
-                          P[t, 0, 0], P[t, 0, 1], P[t, 0, 2], P[t, 1, 0], P[t, 1, 1], P[t, 1, 2],
-                          P[t, 2, 0], P[t, 2, 1], P[t, 2, 2], I[t, 0], I[t, 1], I[t, 2])
+    return corners_cross(P[s, 0, 0], P[s, 0, 1], P[s, 0, 2], P[s, 1, 0], P[s, 1, 1], P[s, 1, 2],
+                         P[s, 2, 0], P[s, 2, 1], P[s, 2, 2], I[s, 0], I[s, 1], I[s, 2],
+                         P[t, 0, 0], P[t, 0, 1], P[t, 0, 2], P[t, 1, 0], P[t, 1, 1], P[t, 1, 2],
+                         P[t, 2, 0], P[t, 2, 1], P[t, 2, 2], I[t, 0], I[t, 1], I[t, 2])
 
 
 @njit(cache=True, inline="always")
 def _fan_face_crosses(P, I, s, V, g0, g1, g2):
     """Whether new fan face s crosses the mesh face with corners g0, g1, g2 of ``V`` (n, 3)."""
-    return _corners_cross(P[s, 0, 0], P[s, 0, 1], P[s, 0, 2], P[s, 1, 0], P[s, 1, 1], P[s, 1, 2],
-                          P[s, 2, 0], P[s, 2, 1], P[s, 2, 2], I[s, 0], I[s, 1], I[s, 2],
-                          V[g0, 0], V[g0, 1], V[g0, 2], V[g1, 0], V[g1, 1], V[g1, 2],
-                          V[g2, 0], V[g2, 1], V[g2, 2], g0, g1, g2)
+    return corners_cross(P[s, 0, 0], P[s, 0, 1], P[s, 0, 2], P[s, 1, 0], P[s, 1, 1], P[s, 1, 2],
+                         P[s, 2, 0], P[s, 2, 1], P[s, 2, 2], I[s, 0], I[s, 1], I[s, 2],
+                         V[g0, 0], V[g0, 1], V[g0, 2], V[g1, 0], V[g1, 1], V[g1, 2],
+                         V[g2, 0], V[g2, 1], V[g2, 2], g0, g1, g2)
 
 
 @njit(cache=True, inline="always")
@@ -451,6 +458,8 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     while live > target:
         if q[0] + QUEUE_MARGIN > cap:
             _compact_queue(q, head, hnext, hkey, htag, hfree, vertex_alive, version)
+            if q[0] + QUEUE_MARGIN > cap:
+                break
         edge_key, edge_tag = _queue_pop(q, head, hnext, hkey, htag, hfree)
         if edge_key < 0:
             break
@@ -458,7 +467,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
         a = edge_key >> 32
         b = edge_key & 0xFFFFFFFF
         tries = edge_tag & 3
-        if not vertex_alive[a] or not vertex_alive[b] or (edge_tag >> 2) != version[a] + version[b]:
+        if not _entry_current(edge_key, edge_tag, vertex_alive, version):
             continue
         for i in range(10):
             qsum[i] = Q[a, i] + Q[b, i]

@@ -436,8 +436,8 @@ def _refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, tri_out, dist_o
     the previous sweep, where nothing else can change). ``changed_rows`` is set
     where a node of the row took another triangle. Within a row, the nodes whose
     26 neighbours all carry their own triangle are found first, by whole-row
-    comparisons (xor of triangle ids, which vectorises); only the others compute distances, once per distinct
-    neighbouring triangle.
+    comparisons (xor of triangle ids, which vectorises); only the others compute
+    distances, once per distinct neighbouring triangle.
     """
     nx, ny, nz = shape[0], shape[1], shape[2]
     for i_ in prange(nx):
