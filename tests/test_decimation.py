@@ -69,3 +69,27 @@ def test_no_collapse_makes_a_degenerate_face():
     assert len(f) <= 3000 and worst <= 0.2 * h
     assert after.min() >= min(before.min(), 0.02)
     assert np.median(after) > 0.6 and np.mean(after < 0.3) < 0.2
+
+
+def test_halves_on_two_threads_join_into_closed_shells(monkeypatch):
+    """The parallel path (two halves across the longest axis on two threads, then the joined mesh) on a mesh
+    whose halves are uneven (a dense sphere next to a coarse one): one closed genus-0 shell per sphere, the
+    target reached, the error bound kept, every vertex near its sphere, no self-intersections."""
+    import varoffset_core.decimation as decimation
+
+    dense = trimesh.creation.icosphere(6, radius=10.0)
+    coarse = trimesh.creation.icosphere(4, radius=10.0)
+    coarse.apply_translation((30.0, 0.0, 0.0))
+    both = trimesh.util.concatenate([dense, coarse])
+    monkeypatch.setattr(decimation, "SPLIT_FACES", 10_000)
+    calls = []
+    real = decimation._decimate_in_halves
+    monkeypatch.setattr(decimation, "_decimate_in_halves", lambda *a, **k: calls.append(1) or real(*a, **k))
+    v, f, worst = decimate(both.vertices, both.faces, 6000, 0.05)
+    assert calls, "the two-thread path was not taken"
+    assert len(f) <= 6000 and worst <= 0.05
+    centre = np.where(v[:, 0:1] > 15.0, [30.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    assert np.abs(np.linalg.norm(v - centre, axis=1) - 10.0).max() < 0.15
+    shells = shell_report(v, f)
+    assert shells.closed and shells.shells == 2 and (shells.genus == 0).all()
+    assert pymeshlab_self_intersections(v, f) == 0
