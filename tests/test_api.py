@@ -68,3 +68,26 @@ def test_core_imports_no_host_application():
             "'PyQt5','PyQt6','pymeshlab')]; print(bad); sys.exit(1 if bad else 0)")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stdout + run.stderr
+
+
+def test_constant_map_takes_samples_only_when_asked():
+    """A constant radius map needs no thickness: the run takes no surface samples and casts no rays (the report
+    says so), yet ``fields`` still gives the samples on the part's surface with the constant radius, and
+    ``thickness_at`` still measures the plate."""
+    import varoffset_core.pipeline as pipeline
+
+    plate = trimesh.creation.box((40, 30, 3.0))
+    calls = []
+    real = pipeline.sample_surface_on_grid_lines
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(pipeline, "sample_surface_on_grid_lines", lambda *a: calls.append(1) or real(*a))
+        result = compute_offset(plate, OffsetParams(resolution=48, radius_map="constant:4", medial_axis=False))
+        assert calls == [] and result.report["thickness"]["samples"] is None
+        assert result.report["radius"]["min"] == result.report["radius"]["max"] == 4.0
+        fields = result.fields
+        assert calls == [1]
+    assert len(fields["samples"]) > 1000 and np.all(fields["radius"] == 4.0) and np.isnan(fields["thickness"]).all()
+    distance = np.abs(trimesh.proximity.signed_distance(plate, fields["samples"][::25]))
+    assert distance.max() < 1e-6
+    assert np.allclose(result.thickness_at([[0, 0, 1.5]]), 3.0, atol=0.1)
+    assert result.fields["thickness"].shape == fields["radius"].shape

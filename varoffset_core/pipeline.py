@@ -46,7 +46,9 @@ class OffsetResult:
         The inner offset, when ``inner_offset`` was given.
     fields : dict
         ``origin``, ``voxel_size``, ``part_sdf``, ``medial_axis``, ``offset_field``,
-        ``samples``, ``normals``, ``thickness``, ``radius`` (see the README).
+        ``samples``, ``normals``, ``thickness``, ``radius`` (see the README). A
+        constant radius map takes no surface samples; the first access to
+        ``fields`` takes them then.
     report : dict
         Figures of the run (see the README).
     grid : VoxelGrid
@@ -55,13 +57,33 @@ class OffsetResult:
 
     mesh: object
     inner_mesh: object
-    fields: dict
     report: dict
     grid: VoxelGrid
     part: PartMesh
+    _fields: dict = field(repr=False, default_factory=dict)
     _samples: SurfaceSamples = field(repr=False, default=None)
     _thickness: np.ndarray = field(repr=False, default=None)
+    _radius: np.ndarray = field(repr=False, default=None)
     _rays: int = field(repr=False, default=25)
+    _constant_radius: float = field(repr=False, default=None)
+
+    @property
+    def fields(self) -> dict:
+        """The grids of the run and the per-sample arrays, in one dict (see the class docstring)."""
+        if "samples" not in self._fields:
+            samples = self.surface_samples()
+            n = len(samples)
+            self._fields.update(
+                samples=samples.points, normals=samples.normals,
+                thickness=self._thickness if self._thickness is not None else np.full(n, np.nan),
+                radius=self._radius if self._radius is not None else np.full(n, self._constant_radius))
+        return self._fields
+
+    def surface_samples(self) -> SurfaceSamples:
+        """The samples where the grid lines cross the part's surface (taken now if the run took none)."""
+        if self._samples is None:
+            self._samples = sample_surface_on_grid_lines(self.part.triangles, self.part.face_normals, self.grid)
+        return self._samples
 
     def thickness_at(self, points) -> np.ndarray:
         """Wall thickness (mm) at surface points, from the nearest samples.
@@ -74,10 +96,11 @@ class OffsetResult:
         -------
         (n,) float64, mm
         """
+        samples = self.surface_samples()
         if self._thickness is None:
-            self._thickness = shape_diameter(self.part, self._samples, self.grid.voxel_size, rays=self._rays).thickness
+            self._thickness = shape_diameter(self.part, samples, self.grid.voxel_size, rays=self._rays).thickness
             self.fields["thickness"] = self._thickness
-        return transfer_thickness(self._samples.points, self._thickness, points)
+        return transfer_thickness(samples.points, self._thickness, points)
 
 
 def _as_part(mesh_or_path, params: OffsetParams):
@@ -179,19 +202,20 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
         medial = None
     lap("medial_axis")
 
-    samples = sample_surface_on_grid_lines(part.triangles, part.face_normals, grid)
-    if len(samples) == 0:
-        raise InputError(f"{part.source or 'the input'} is smaller than a voxel — give a smaller --voxel-size")
+    samples = None
     thickness = None
     unresolved = 0
     if not radius_map.constant or params.inner_offset is not None:
+        samples = sample_surface_on_grid_lines(part.triangles, part.face_normals, grid)
+        if len(samples) == 0:
+            raise InputError(f"{part.source or 'the input'} is smaller than a voxel — give a smaller --voxel-size")
         shdf = shape_diameter(part, samples, h, rays=params.rays, progress=progress)
         thickness, unresolved = shdf.thickness, shdf.unresolved
     lap("shape_diameter")
 
     report(progress, "offset_field", 0.0)
     if radius_map.constant:
-        radius = np.full(len(samples), radius_map.largest)
+        radius = None
         offset = part_sdf - np.float32(radius_map.largest)
     else:
         radius = radius_map(thickness)
@@ -223,8 +247,9 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     import trimesh
 
     mesh = trimesh.Trimesh(vertices, faces, process=False)
-    result = OffsetResult(mesh=mesh, inner_mesh=None, fields={}, report={}, grid=grid, part=part,
-                          _samples=samples, _thickness=thickness, _rays=params.rays)
+    result = OffsetResult(mesh=mesh, inner_mesh=None, report={}, grid=grid, part=part,
+                          _samples=samples, _thickness=thickness, _radius=radius, _rays=params.rays,
+                          _constant_radius=radius_map.largest)
     inner_mesh = None
     if params.inner_offset is not None:
         report(progress, "inner_offset", 0.0)
@@ -239,18 +264,14 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     result.inner_mesh = inner_mesh
     timings["total"] = round(time.perf_counter() - started, 4)
 
-    result.fields = {
+    result._fields.update({
         "origin": grid.origin_array,
         "voxel_size": h,
         "part_sdf": part_sdf,
         "medial_axis": cut.slit if medial is not None else np.zeros(grid.shape, bool),
         "offset_field": cut.field,
-        "samples": samples.points,
-        "normals": samples.normals,
-        "thickness": thickness if thickness is not None else np.full(len(samples), np.nan),
-        "radius": radius,
-    }
-    result.report = _report(part, grid, params, radius_map, min_distance, medial, cut, thickness, radius,
+    })
+    result.report = _report(part, grid, params, radius_map, min_distance, medial, cut, samples, thickness, radius,
                             unresolved, timings, mesh, post, max_error, inner_mesh)
     return result
 
@@ -262,8 +283,8 @@ def _stats(values):
     return {"min": float(v.min()), "median": float(np.median(v)), "max": float(v.max())}
 
 
-def _report(part, grid, params, radius_map, min_distance, medial, cut, thickness, radius, unresolved, timings,
-            mesh, post, max_error, inner_mesh):
+def _report(part, grid, params, radius_map, min_distance, medial, cut, samples, thickness, radius, unresolved,
+            timings, mesh, post, max_error, inner_mesh):
     from .mesh_checks import shell_report
 
     shells = shell_report(mesh.vertices, mesh.faces)
@@ -278,8 +299,11 @@ def _report(part, grid, params, radius_map, min_distance, medial, cut, thickness
                    "voxels": int(cut.slit.sum()) if medial is not None else 0,
                    "candidate_voxels": int(medial.sum()) if medial is not None else 0,
                    "filled_voxels": int(cut.filled_voxels), "stair_connect": bool(params.stair_connect)},
-        "thickness": {**_stats(thickness), "samples": int(len(radius)), "unresolved": int(unresolved)},
-        "radius": {**_stats(radius), "map": radius_map.spec},
+        "thickness": {**_stats(thickness), "samples": int(len(samples)) if samples is not None else None,
+                      "unresolved": int(unresolved)},
+        "radius": {**(_stats(radius) if radius is not None else dict.fromkeys(("min", "median", "max"),
+                                                                             float(radius_map.largest))),
+                   "map": radius_map.spec},
         "timings_s": timings,
         "output": {"triangles": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
                    "watertight": bool(shells.closed), "volume": float(shells.volumes.sum()),
