@@ -118,6 +118,12 @@ class Pseudonormals(NamedTuple):
         return normal, irregular
 
 
+def _sum_rows_by_index(index, rows, count):
+    """(count, 3): the sum of the ``rows`` (k, 3) that carry each index (k,), added in order as ``np.add.at``
+    does, by one ``np.bincount`` per column (several times faster)."""
+    return np.stack([np.bincount(index, weights=rows[:, c], minlength=count) for c in range(3)], axis=1)
+
+
 def pseudonormals(vertices, faces, face_normals) -> Pseudonormals:
     """Face, edge and vertex pseudonormals of a mesh.
 
@@ -138,8 +144,7 @@ def pseudonormals(vertices, faces, face_normals) -> Pseudonormals:
     m = faces.shape[0]
     edges = edge_table(faces, vertices.shape[0])
     edge_id = edges.edge_of_corner.ravel()
-    summed = np.zeros((edges.uses.size, 3))
-    np.add.at(summed, edge_id, fn[np.repeat(np.arange(m), 3)])
+    summed = _sum_rows_by_index(edge_id, np.repeat(fn, 3, axis=0), edges.uses.size)
     edge_normal = summed[edge_id].reshape(m, 3, 3)
     edge_irregular = (~edges.regular[edge_id]).reshape(m, 3)
     tri = vertices[faces]
@@ -150,8 +155,8 @@ def pseudonormals(vertices, faces, face_normals) -> Pseudonormals:
         cosang = np.einsum("ij,ij->i", a, b) / np.maximum(
             np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
         angles[:, c] = np.arccos(np.clip(cosang, -1.0, 1.0))
-    vertex_normal = np.zeros((vertices.shape[0], 3))
-    np.add.at(vertex_normal, faces.ravel(), (angles[:, :, None] * fn[:, None, :]).reshape(-1, 3))
+    vertex_normal = _sum_rows_by_index(faces.ravel(), (angles[:, :, None] * fn[:, None, :]).reshape(-1, 3),
+                                       vertices.shape[0])
     vertex_irregular = np.zeros(vertices.shape[0], bool)
     vertex_irregular[faces.reshape(-1)[edge_irregular.reshape(-1)]] = True
     vertex_irregular[np.roll(faces, -1, axis=1).reshape(-1)[edge_irregular.reshape(-1)]] = True
