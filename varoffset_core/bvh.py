@@ -114,6 +114,30 @@ def _build(centroids, tri_min, tri_max, leaf_size):
             node_right[:n_nodes].copy(), node_start[:n_nodes].copy(), node_count[:n_nodes].copy())
 
 
+def corner_bounds(triangles):
+    """Lower and upper corner of each triangle's bounding box.
+
+    Parameters
+    ----------
+    triangles : (m, 3, 3) float, mm
+
+    Returns
+    -------
+    lower, upper : (m, 3) float64, mm
+        Taken corner by corner (``np.minimum`` of the three corners), which is
+        several times faster than numpy's reduction over the middle axis.
+
+    Examples
+    --------
+    >>> lower, upper = corner_bounds(np.array([[[0, 2, 0], [1, 0, 0], [0, 1, 3]]], float))
+    >>> lower.tolist(), upper.tolist()
+    ([[0.0, 0.0, 0.0]], [[1.0, 2.0, 3.0]])
+    """
+    t = np.asarray(triangles, dtype=np.float64)
+    return (np.minimum(np.minimum(t[:, 0], t[:, 1]), t[:, 2]),
+            np.maximum(np.maximum(t[:, 0], t[:, 1]), t[:, 2]))
+
+
 def build_bvh(triangles, leaf_size: int = LEAF_SIZE) -> TriangleBVH:
     """Build a median-split hierarchy over triangles.
 
@@ -131,13 +155,13 @@ def build_bvh(triangles, leaf_size: int = LEAF_SIZE) -> TriangleBVH:
     Examples
     --------
     >>> tri = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float)
-    >>> build_bvh(tri).node_count[0]
+    >>> int(build_bvh(tri).node_count[0])
     1
     """
     triangles = np.ascontiguousarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
-    centroids = triangles.mean(axis=1)
-    order, nmin, nmax, left, right, start, count = _build(
-        centroids, triangles.min(axis=1), triangles.max(axis=1), int(leaf_size))
+    centroids = (triangles[:, 0] + triangles[:, 1] + triangles[:, 2]) / 3.0
+    lower, upper = corner_bounds(triangles)
+    order, nmin, nmax, left, right, start, count = _build(centroids, lower, upper, int(leaf_size))
     return TriangleBVH(np.ascontiguousarray(triangles[order]), order, nmin, nmax, left, right, start, count)
 
 

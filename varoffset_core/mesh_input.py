@@ -10,11 +10,13 @@ rely on.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 import os
 import warnings
 
 import numpy as np
 
+from .bvh import corner_bounds
 from .errors import InputError, ParameterError
 from .mesh_edges import edge_table
 
@@ -81,9 +83,9 @@ class PartMesh:
         """Number of connected bodies."""
         return len(self.body_bounds)
 
-    @property
+    @cached_property
     def triangles(self) -> np.ndarray:
-        """(m, 3, 3) float64 corner positions, mm."""
+        """(m, 3, 3) float64 corner positions, mm (gathered once)."""
         return np.ascontiguousarray(self.vertices[self.faces])
 
     @property
@@ -250,11 +252,11 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     faces, flipped = _orient_bodies(vertices, faces, body_of_face, n_bodies, edges)
     normals = np.asarray(trimesh.Trimesh(vertices, faces, process=False).face_normals, dtype=np.float64)
     boundary = int((edges.uses == 1).sum())
-    corners = vertices[faces]
+    face_lower, face_upper = corner_bounds(vertices[faces])
     by_body = np.argsort(body_of_face, kind="stable")
     starts = np.searchsorted(body_of_face[by_body], np.arange(n_bodies))
-    lower = np.minimum.reduceat(corners.min(axis=1)[by_body], starts, axis=0)
-    upper = np.maximum.reduceat(corners.max(axis=1)[by_body], starts, axis=0)
+    lower = np.minimum.reduceat(face_lower[by_body], starts, axis=0)
+    upper = np.maximum.reduceat(face_upper[by_body], starts, axis=0)
     bounds = [np.stack([lower[b], upper[b]]) for b in range(n_bodies)]
     extents = upper.max(axis=0) - lower.min(axis=0)
     warning = unit_warning(extents)
@@ -332,10 +334,11 @@ def _orient_bodies(vertices, faces, body_of_face, n_bodies, edges):
         sub = trimesh.Trimesh(vertices, faces[sel], process=False)
         trimesh.repair.fix_winding(sub)
         faces[sel] = sub.faces
-    face_centre = vertices[faces].mean(axis=1)
+    corners = vertices[faces]
+    face_centre = (corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0
     centre = np.stack([np.bincount(body_of_face, face_centre[:, a], n_bodies) for a in range(3)], axis=1)
     centre /= np.maximum(np.bincount(body_of_face, minlength=n_bodies), 1)[:, None]
-    tri = vertices[faces] - centre[body_of_face][:, None, :]
+    tri = corners - centre[body_of_face][:, None, :]
     signed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
     volume = np.bincount(body_of_face, weights=signed, minlength=n_bodies)
     inverted = np.flatnonzero(volume < 0)
