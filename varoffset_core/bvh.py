@@ -138,6 +138,13 @@ def corner_bounds(triangles):
             np.maximum(np.maximum(t[:, 0], t[:, 1]), t[:, 2]))
 
 
+def triangle_centroids(triangles):
+    """(m, 3) float64 centroids of (m, 3, 3) triangles, mm: the corners summed in order, over 3 (as ``mean(axis=1)``
+    computes them, without its slow reduction over the middle axis)."""
+    t = np.asarray(triangles, dtype=np.float64)
+    return (t[:, 0] + t[:, 1] + t[:, 2]) / 3.0
+
+
 def build_bvh(triangles, leaf_size: int = LEAF_SIZE) -> TriangleBVH:
     """Build a median-split hierarchy over triangles.
 
@@ -159,9 +166,9 @@ def build_bvh(triangles, leaf_size: int = LEAF_SIZE) -> TriangleBVH:
     1
     """
     triangles = np.ascontiguousarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
-    centroids = (triangles[:, 0] + triangles[:, 1] + triangles[:, 2]) / 3.0
     lower, upper = corner_bounds(triangles)
-    order, nmin, nmax, left, right, start, count = _build(centroids, lower, upper, int(leaf_size))
+    order, nmin, nmax, left, right, start, count = _build(triangle_centroids(triangles), lower, upper,
+                                                          int(leaf_size))
     return TriangleBVH(np.ascontiguousarray(triangles[order]), order, nmin, nmax, left, right, start, count)
 
 

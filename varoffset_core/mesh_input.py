@@ -16,7 +16,7 @@ import warnings
 
 import numpy as np
 
-from .bvh import corner_bounds
+from .bvh import corner_bounds, triangle_centroids
 from .errors import InputError, ParameterError
 from .mesh_edges import edge_table
 
@@ -335,7 +335,7 @@ def _orient_bodies(vertices, faces, body_of_face, n_bodies, edges):
         trimesh.repair.fix_winding(sub)
         faces[sel] = sub.faces
     corners = vertices[faces]
-    face_centre = (corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0
+    face_centre = triangle_centroids(corners)
     centre = np.stack([np.bincount(body_of_face, face_centre[:, a], n_bodies) for a in range(3)], axis=1)
     centre /= np.maximum(np.bincount(body_of_face, minlength=n_bodies), 1)[:, None]
     tri = corners - centre[body_of_face][:, None, :]

@@ -249,7 +249,7 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     result = OffsetResult(mesh=mesh, inner_mesh=None, report={}, grid=grid, part=part,
                           _samples=samples, _thickness=thickness, _radius=radius, _rays=params.rays,
-                          _constant_radius=radius_map.largest)
+                          _constant_radius=radius_map.largest if radius_map.constant else None)
     inner_mesh = None
     if params.inner_offset is not None:
         report(progress, "inner_offset", 0.0)
