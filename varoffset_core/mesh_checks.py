@@ -150,10 +150,24 @@ def _edge_crosses(ip, iq, j0, j1, j2, px, py, pz, qx, qy, qz, ax, ay, az, bx, by
 @njit(cache=True)
 def corners_cross(a0x, a0y, a0z, a1x, a1y, a1z, a2x, a2y, a2z, ia0, ia1, ia2,
                   b0x, b0y, b0z, b1x, b1y, b1z, b2x, b2y, b2z, ib0, ib1, ib2):
-    """``triangles_cross`` on corners given as scalars (no arrays, so no views in hot loops).
+    """Whether two triangles of one mesh intersect improperly, corners given as scalars.
 
-    Compiled once and called (not inlined): its six edge tests would otherwise be copied into every
-    caller, which multiplied the decimation kernel's compile time.
+    Parameters
+    ----------
+    a0x ... a2z, b0x ... b2z : float, mm
+        Corner positions of triangles a and b.
+    ia0, ia1, ia2, ib0, ib1, ib2 : int
+        Their corner vertex ids (shared ids mark shared corners).
+
+    Returns
+    -------
+    bool
+        An edge of one crosses the other (edges through a shared corner
+        excepted), or, for two faces on one edge, they fold onto each other.
+
+    Scalars rather than arrays, so that hot loops pass no row views. Compiled
+    once and called (not inlined): its six edge tests would otherwise be copied
+    into every caller, which multiplied the decimation kernel's compile time.
     """
     shared = 0
     for i in (ia0, ia1, ia2):
@@ -187,32 +201,9 @@ def corners_cross(a0x, a0y, a0z, a1x, a1y, a1z, a2x, a2y, a2z, ia0, ia1, ia2,
                              a0x, a0y, a0z, a1x, a1y, a1z, a2x, a2y, a2z))
 
 
-@njit(cache=True)
-def triangles_cross(pa, ia, pb, ib):
-    """Whether two triangles of one mesh intersect improperly.
-
-    Parameters
-    ----------
-    pa, pb : (3, 3) float64
-        Corner positions.
-    ia, ib : (3,) int64
-        Corner vertex ids (shared ids mark shared corners).
-
-    Returns
-    -------
-    bool
-        An edge of one crosses the other (edges through a shared corner
-        excepted), or, for two faces on one edge, they fold onto each other.
-    """
-    return corners_cross(pa[0, 0], pa[0, 1], pa[0, 2], pa[1, 0], pa[1, 1], pa[1, 2], pa[2, 0], pa[2, 1], pa[2, 2],
-                         ia[0], ia[1], ia[2],
-                         pb[0, 0], pb[0, 1], pb[0, 2], pb[1, 0], pb[1, 1], pb[1, 2], pb[2, 0], pb[2, 1], pb[2, 2],
-                         ib[0], ib[1], ib[2])
-
-
 @njit(cache=True, inline="always")
 def faces_cross(V, F, f, g):
-    """``triangles_cross`` of faces f and g of the mesh (V (n, 3) mm, F (m, 3)), read in place."""
+    """``corners_cross`` of faces f and g of the mesh (V (n, 3) mm, F (m, 3)), read in place."""
     a0, a1, a2 = F[f, 0], F[f, 1], F[f, 2]
     b0, b1, b2 = F[g, 0], F[g, 1], F[g, 2]
     return corners_cross(V[a0, 0], V[a0, 1], V[a0, 2], V[a1, 0], V[a1, 1], V[a1, 2], V[a2, 0], V[a2, 1], V[a2, 2],
