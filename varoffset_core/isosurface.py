@@ -276,6 +276,48 @@ def _snap_near_zero(field, snap, out):
     return inside
 
 
+@njit(cache=True, parallel=True)
+def crossing_cells(field):
+    """Which cells of a field change sign, in the layout of scikit-image's ``marching_cubes(mask=...)``.
+
+    Marching cubes visits only the cells that this marks, which makes no
+    difference to its output (cells without a sign change give no triangles)
+    and saves it the scan of the others, about two thirds of its time on an
+    offset field at 256 voxels.
+
+    Parameters
+    ----------
+    field : (nx, ny, nz) float32
+        No value exactly zero (see ``marching_cubes_mesh``).
+
+    Returns
+    -------
+    (nx, ny, nz) bool
+        True at node ``(i, j, k)`` when the cell spanning nodes ``i-1..i``,
+        ``j-1..j``, ``k-1..k`` has corners on both sides of zero
+        (scikit-image reads the mask at a cell's upper corner).
+
+    Examples
+    --------
+    >>> field = np.ones((4, 4, 4), np.float32); field[1, 1, 1] = -1
+    >>> [tuple(int(v) for v in node) for node in np.argwhere(crossing_cells(field))][:2]
+    [(1, 1, 1), (1, 1, 2)]
+    """
+    nx, ny, nz = field.shape
+    mask = np.zeros(field.shape, np.bool_)
+    for i in prange(1, nx):
+        for j in range(1, ny):
+            for k in range(1, nz):
+                inside = 0
+                for a in range(i - 1, i + 1):
+                    for b in range(j - 1, j + 1):
+                        for c in range(k - 1, k + 1):
+                            if field[a, b, c] < 0:
+                                inside += 1
+                mask[i, j, k] = 0 < inside < 8
+    return mask
+
+
 @njit(cache=True)
 def _signed_volume6(vertices, faces):
     """Six times the signed volume enclosed by a triangle mesh."""
@@ -322,7 +364,7 @@ def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid, overwrite: bool = Fa
     if inside == 0 or inside == field.size:
         raise RuntimeError("No surface found: the offset field does not change sign on the grid")
     verts, faces, _, _ = marching_cubes(snapped, level=0.0, spacing=(h, h, h), gradient_direction="ascent",
-                                        method="lewiner", allow_degenerate=False)
+                                        method="lewiner", allow_degenerate=False, mask=crossing_cells(snapped))
     del snapped
     vertices = verts.astype(np.float64) + grid.origin_array
     faces = faces.astype(np.int64)
