@@ -50,10 +50,14 @@ class RayCaster:
                 "the Embree ray engine (embreex) cannot be imported, and the slow fallback is not used — "
                 "install it: pip install embreex") from exc
         vertices = np.asarray(vertices, dtype=np.float64)
-        self._shift = vertices.min(axis=0)
+        self.shift = vertices.min(axis=0)
         self._scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(scene=self._scene, vertices=(vertices - self._shift).astype(np.float32),
+        TriangleMesh(scene=self._scene, vertices=(vertices - self.shift).astype(np.float32),
                      indices=np.asarray(faces, dtype=np.int32))
+
+    def local(self, points) -> np.ndarray:
+        """Points in the caster's frame: ``(points - shift)`` as (k, 3) float32, mm."""
+        return (np.asarray(points, dtype=np.float64) - self.shift).astype(np.float32)
 
     def first_hits(self, origins, directions):
         """Distance and triangle of the first hit of each ray.
@@ -71,8 +75,31 @@ class RayCaster:
         face : (k,) int64
             -1 where nothing is hit.
         """
-        origins = (np.asarray(origins, dtype=np.float64) - self._shift).astype(np.float32)
-        directions = np.asarray(directions, dtype=np.float32)
+        distance, face = self.local_first_hits(self.local(origins), np.asarray(directions, dtype=np.float32))
+        distance = distance.astype(np.float64)
+        face = face.astype(np.int64)
+        distance[face < 0] = np.inf
+        return distance, face
+
+    def local_first_hits(self, origins, directions):
+        """First hits of rays given in the caster's frame, as Embree returns them.
+
+        Parameters
+        ----------
+        origins : (k, 3) float32, mm
+            Relative to ``shift`` (see ``local``).
+        directions : (k, 3) float32
+            Unit vectors.
+
+        Returns
+        -------
+        distance : (k,) float32, mm
+            Meaningless where nothing is hit.
+        face : (k,) int32
+            -1 where nothing is hit.
+        """
+        origins = np.ascontiguousarray(origins, dtype=np.float32)
+        directions = np.ascontiguousarray(directions, dtype=np.float32)
         k = origins.shape[0]
         threads = min(os.cpu_count() or 1, max(1, k // MIN_RAYS_PER_THREAD))
         if threads <= 1:
@@ -85,9 +112,4 @@ class RayCaster:
 
     def _run(self, origins, directions):
         out = self._scene.run(origins, directions, output=1)
-        face = np.asarray(out["primID"], dtype=np.int64)
-        dist = np.asarray(out["tfar"], dtype=np.float64)
-        missed = face < 0
-        dist[missed] = np.inf
-        face[missed] = -1
-        return dist, face
+        return out["tfar"], out["primID"]

@@ -105,6 +105,38 @@ def cone_directions(normals, rays: int, cone_angle_deg: float = 120.0, seed: int
     return dirs, cos_t.astype(np.float32)
 
 
+@njit(cache=True, parallel=True)
+def _ray_origins(points, normals, eps, shift, rays, out):
+    """Each point moved ``eps`` inward and into the caster's frame, once per ray, into ``out`` (n * rays, 3)."""
+    for i in prange(points.shape[0]):
+        x = (points[i, 0] - eps * normals[i, 0]) - shift[0]
+        y = (points[i, 1] - eps * normals[i, 1]) - shift[1]
+        z = (points[i, 2] - eps * normals[i, 2]) - shift[2]
+        for j in range(i * rays, (i + 1) * rays):
+            out[j, 0] = x
+            out[j, 1] = y
+            out[j, 2] = z
+
+
+@njit(cache=True, parallel=True)
+def _first_crossings(directions, distance, face, face_normals, length, entering):
+    """Rays that leave the part at their first hit get its distance; those entering another body are marked."""
+    count = 0
+    for r in prange(directions.shape[0]):
+        f = face[r]
+        length[r] = np.nan
+        if f < 0:
+            continue
+        along = (directions[r, 0] * face_normals[f, 0] + directions[r, 1] * face_normals[f, 1]
+                 + directions[r, 2] * face_normals[f, 2])
+        if along > 0.0:
+            length[r] = distance[r]
+        else:
+            entering[r] = True
+            count += 1
+    return count
+
+
 def ray_lengths(caster: RayCaster, face_normals, origins, directions, step: float):
     """Length of each ray up to where it leaves the part.
 
@@ -113,8 +145,9 @@ def ray_lengths(caster: RayCaster, face_normals, origins, directions, step: floa
     caster : RayCaster
     face_normals : (m, 3) float
         Outward unit normals of the caster's triangles.
-    origins : (k, 3) float, mm
-    directions : (k, 3) float
+    origins : (k, 3) float32, mm
+        In the caster's frame (``caster.local``).
+    directions : (k, 3) float32
         Unit vectors.
     step : float, mm
         How far past a crossed internal face the ray restarts.
@@ -123,32 +156,44 @@ def ray_lengths(caster: RayCaster, face_normals, origins, directions, step: floa
     -------
     (k,) float64, mm
         NaN for rays that hit nothing before leaving.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> box = trimesh.creation.box((2, 2, 2))
+    >>> caster = RayCaster(box.vertices, box.faces)
+    >>> ray_lengths(caster, box.face_normals, caster.local([[0.0, 0, 0]]), np.float32([[0, 0, 1]]), 1e-4)
+    array([1.])
     """
-    k = origins.shape[0]
-    length = np.full(k, np.nan)
-    travelled = np.zeros(k)
-    depth = np.ones(k, np.int64)
-    active = np.arange(k)
-    position = np.asarray(origins, dtype=np.float64)
-    dirs = np.asarray(directions, dtype=np.float64)
-    for _ in range(MAX_CROSSINGS):
-        if active.size == 0:
-            break
-        dist, face = caster.first_hits(position, dirs)
+    face_normals = np.ascontiguousarray(face_normals, dtype=np.float64)
+    directions = np.ascontiguousarray(directions, dtype=np.float32)
+    length = np.empty(origins.shape[0])
+    entering = np.zeros(origins.shape[0], np.bool_)
+    distance, face = caster.local_first_hits(origins, directions)
+    if _first_crossings(directions, distance, face, face_normals, length, entering) == 0:
+        return length
+    active = np.flatnonzero(entering)
+    dirs = directions[active].astype(np.float64)
+    depth = np.full(active.size, 2, np.int64)
+    travelled = distance[active] + step
+    position = origins[active] + travelled[:, None] * dirs
+    for _ in range(MAX_CROSSINGS - 1):
+        dist, face = caster.local_first_hits(position, dirs)
         hit = face >= 0
         if not hit.all():
             active, dist, face, position, dirs = active[hit], dist[hit], face[hit], position[hit], dirs[hit]
+            depth, travelled = depth[hit], travelled[hit]
         exiting = np.einsum("ij,ij->i", dirs, face_normals[face]) > 0.0
-        depth[active] += np.where(exiting, -1, 1)
-        travelled[active] += dist
-        done = depth[active] <= 0
-        length[active[done]] = travelled[active[done]]
+        depth += np.where(exiting, -1, 1)
+        travelled += dist
+        done = depth <= 0
+        length[active[done]] = travelled[done]
         going = ~done
         if not going.any():
             break
-        active, dirs = active[going], dirs[going]
+        active, dirs, depth = active[going], dirs[going], depth[going]
         position = position[going] + (dist[going] + step)[:, None] * dirs
-        travelled[active] += step
+        travelled = travelled[going] + step
     return length
 
 
@@ -305,10 +350,13 @@ def shape_diameter(part, samples, voxel_size: float, rays: int = 25, cone_angle_
     eps = 1e-3 * voxel_size
     per_chunk = max(1, RAY_CHUNK // max(rays, 1))
     raw = np.full(n, np.nan)
+    points = np.ascontiguousarray(samples.points, dtype=np.float64)
+    normals = np.ascontiguousarray(samples.normals, dtype=np.float64)
     for lo in range(0, n, per_chunk):
         hi = min(n, lo + per_chunk)
-        dirs, cos_t = cone_directions(samples.normals[lo:hi], rays, cone_angle_deg, seed + lo)
-        origins = np.repeat(samples.points[lo:hi] - eps * samples.normals[lo:hi], rays, axis=0)
+        dirs, cos_t = cone_directions(normals[lo:hi], rays, cone_angle_deg, seed + lo)
+        origins = np.empty(((hi - lo) * rays, 3), np.float32)
+        _ray_origins(points[lo:hi], normals[lo:hi], eps, caster.shift, rays, origins)
         lengths = ray_lengths(caster, part.face_normals, origins, dirs.reshape(-1, 3), step=eps)
         raw[lo:hi] = robust_thickness(lengths.reshape(hi - lo, rays), cos_t)
         report(progress, "shape_diameter", 0.9 * hi / max(n, 1))
