@@ -28,9 +28,9 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
-from scipy import ndimage
 
 from .grid import VoxelGrid
+from .regions import label_regions
 
 SLIT_VALUE_VOXELS = 0.5
 SLIT_NEIGHBOUR_VOXELS = -1.4
@@ -57,9 +57,6 @@ class CutField(NamedTuple):
     slit: np.ndarray
     filled_voxels: int
     inside_regions: int
-
-
-_SIX_CONNECTED = ndimage.generate_binary_structure(3, 1)
 
 
 def _border_labels(labels: np.ndarray, count: int) -> np.ndarray:
@@ -90,7 +87,7 @@ def trapped_mask(outside: np.ndarray) -> np.ndarray | None:
     >>> int(trapped_mask(box).sum()), trapped_mask(np.ones((3, 3, 3), bool))
     (1, None)
     """
-    labels, count = ndimage.label(outside, structure=_SIX_CONNECTED)
+    labels, count = label_regions(outside)
     on_border = _border_labels(labels, count)
     if on_border[1:].all():
         return None
@@ -101,7 +98,7 @@ def trapped_mask(outside: np.ndarray) -> np.ndarray | None:
 
 def count_regions(mask: np.ndarray) -> int:
     """Number of 6-connected regions of ``mask``."""
-    return int(ndimage.label(mask, structure=_SIX_CONNECTED)[1])
+    return label_regions(mask)[1]
 
 
 @njit(cache=True)

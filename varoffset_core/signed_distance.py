@@ -36,6 +36,7 @@ from .lower_envelope import nearest_seed, nearest_seed_label
 from .mesh_edges import pseudonormals
 from .mesh_input import PartMesh
 from .progress import report
+from .regions import label_regions
 from .winding_number import build_winding_tree, winding_numbers
 
 BAND_VOXELS = 1.5
@@ -332,9 +333,8 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     del spare_tri, spare_dist
     report(progress, stage, 0.8)
 
-    regions = tri_grid.reshape(grid.shape)
     del tri_grid
-    n_regions = int(ndimage.label(~band_mask, output=regions))
+    regions, n_regions = label_regions(~band_mask)
     inside, outside = _region_votes(flat, sign_band, band_mask.reshape(-1), regions.reshape(-1), shape, n_regions)
     region_sign = np.where(inside > outside, -1, 1).astype(np.int8)
     region_sign[0] = 0
