@@ -128,8 +128,28 @@ def _entry_current(k, t, vertex_alive, version):
     return vertex_alive[lo] and vertex_alive[hi] and (t >> 2) == version[lo] + version[hi]
 
 
+KEY, TAG, NEXT, FREE = 0, 1, 2, 3
+USED, FREE_TOP, LOWEST, QUEUED = N_BUCKETS, N_BUCKETS + 1, N_BUCKETS + 2, N_BUCKETS + 3
+
+
 @njit(cache=True)
-def _compact_queue(q, head, nxt, key, tag, free, vertex_alive, version):
+def _new_queue(capacity):
+    """An empty bucket queue: ``queue`` (4, capacity) int64 and ``head`` (N_BUCKETS + 4,) int64.
+
+    ``queue`` holds per entry its edge key, tag, next entry in its bucket and
+    next free entry (rows KEY, TAG, NEXT, FREE); ``head`` the first entry of
+    every bucket, then the entries used, the top of the free list, the lowest
+    non-empty bucket and the entries queued (at USED, FREE_TOP, LOWEST,
+    QUEUED). Two arrays instead of six, because numba counts references to
+    every array argument of every helper call in the collapse loop.
+    """
+    head = -np.ones(N_BUCKETS + 4, np.int64)
+    head[USED], head[FREE_TOP], head[LOWEST], head[QUEUED] = 0, -1, N_BUCKETS, 0
+    return np.empty((4, capacity), np.int64), head
+
+
+@njit(cache=True)
+def _compact_queue(queue, head, vertex_alive, version):
     """Drop the stale entries of the queue in place (those of dead vertices or out-of-date versions).
 
     Every edge has at most one entry that is not stale, so with room for three entries per face
@@ -138,68 +158,68 @@ def _compact_queue(q, head, nxt, key, tag, free, vertex_alive, version):
     room, the collapse loop stops rather than write past the arrays.)
     """
     n_keep = 0
-    keep_key = np.empty(q[3], np.int64)
-    keep_tag = np.empty(q[3], np.int64)
-    keep_bucket = np.empty(q[3], np.int64)
+    keep_key = np.empty(head[QUEUED], np.int64)
+    keep_tag = np.empty(head[QUEUED], np.int64)
+    keep_bucket = np.empty(head[QUEUED], np.int64)
     for bucket in range(N_BUCKETS):
         slot = head[bucket]
         while slot >= 0:
-            k = key[slot]
-            if _entry_current(k, tag[slot], vertex_alive, version):
+            k = queue[KEY, slot]
+            if _entry_current(k, queue[TAG, slot], vertex_alive, version):
                 keep_key[n_keep] = k
-                keep_tag[n_keep] = tag[slot]
+                keep_tag[n_keep] = queue[TAG, slot]
                 keep_bucket[n_keep] = bucket
                 n_keep += 1
-            slot = nxt[slot]
+            slot = queue[NEXT, slot]
         head[bucket] = -1
     for i in range(n_keep - 1, -1, -1):
         bucket = keep_bucket[i]
-        key[i] = keep_key[i]
-        tag[i] = keep_tag[i]
-        nxt[i] = head[bucket]
+        queue[KEY, i] = keep_key[i]
+        queue[TAG, i] = keep_tag[i]
+        queue[NEXT, i] = head[bucket]
         head[bucket] = i
-    q[0] = n_keep
-    q[1] = -1
-    q[3] = n_keep
+    head[USED] = n_keep
+    head[FREE_TOP] = -1
+    head[QUEUED] = n_keep
 
 
 @njit(cache=True, inline="always")
-def _queue_push(q, head, nxt, key, tag, free, c, k, t, floor):
-    """Push onto a bucket queue (approximate priority: costs within 1/8 octave are popped last-in first).
+def _queue_push(queue, head, c, k, t, floor):
+    """Push onto the bucket queue (approximate priority: costs within 1/8 octave are popped last-in first).
 
-    ``q`` holds [entries used, free-list top, lowest non-empty bucket, entries queued]; entries are
-    linked lists per bucket. The caller keeps ``QUEUE_MARGIN`` unused entries beyond ``q[0]``
-    (``_compact_queue``), so a push never writes past the arrays.
+    The caller keeps ``QUEUE_MARGIN`` unused entries beyond ``head[USED]`` (``_compact_queue``), so a
+    push never writes past the arrays.
     """
-    if q[1] >= 0:
-        slot = q[1]
-        q[1] = free[slot]
+    if head[FREE_TOP] >= 0:
+        slot = head[FREE_TOP]
+        head[FREE_TOP] = queue[FREE, slot]
     else:
-        slot = q[0]
-        q[0] += 1
+        slot = head[USED]
+        head[USED] += 1
     bucket = _bucket(c, floor)
-    key[slot] = k
-    tag[slot] = t
-    nxt[slot] = head[bucket]
+    queue[KEY, slot] = k
+    queue[TAG, slot] = t
+    queue[NEXT, slot] = head[bucket]
     head[bucket] = slot
-    if bucket < q[2]:
-        q[2] = bucket
-    q[3] += 1
+    if bucket < head[LOWEST]:
+        head[LOWEST] = bucket
+    head[QUEUED] += 1
 
 
 @njit(cache=True, inline="always")
-def _queue_pop(q, head, nxt, key, tag, free):
+def _queue_pop(queue, head):
     """Pop from the lowest non-empty bucket; returns (key, tag), or (-1, 0) when empty."""
-    while q[2] < N_BUCKETS and head[q[2]] < 0:
-        q[2] += 1
-    if q[2] >= N_BUCKETS:
+    while head[LOWEST] < N_BUCKETS and head[head[LOWEST]] < 0:
+        head[LOWEST] += 1
+    bucket = head[LOWEST]
+    if bucket >= N_BUCKETS:
         return -1, 0
-    slot = head[q[2]]
-    head[q[2]] = nxt[slot]
-    free[slot] = q[1]
-    q[1] = slot
-    q[3] -= 1
-    return key[slot], tag[slot]
+    slot = head[bucket]
+    head[bucket] = queue[NEXT, slot]
+    queue[FREE, slot] = head[FREE_TOP]
+    head[FREE_TOP] = slot
+    head[QUEUED] -= 1
+    return queue[KEY, slot], queue[TAG, slot]
 
 
 @njit(cache=True, inline="always")
@@ -208,7 +228,7 @@ def _edge_tag(version, lo, hi, tries):
 
 
 @njit(cache=True, inline="always")
-def _push_edge(Q, W, V, version, max_sq, edge_q, q, head, nxt, key, tag, free, floor, u, v):
+def _push_edge(Q, W, V, version, max_sq, edge_q, queue, head, floor, u, v):
     """Queue the collapse of edge (u, v) if its quadric error is within the bound (``edge_q``: (10,) scratch)."""
     for i in range(10):
         edge_q[i] = Q[u, i] + Q[v, i]
@@ -216,7 +236,7 @@ def _push_edge(Q, W, V, version, max_sq, edge_q, q, head, nxt, key, tag, free, f
     if e <= max_sq * (W[u] + W[v]):
         lo = min(u, v)
         hi = max(u, v)
-        _queue_push(q, head, nxt, key, tag, free, e, (lo << 32) | hi, _edge_tag(version, lo, hi, 0), floor)
+        _queue_push(queue, head, e, (lo << 32) | hi, _edge_tag(version, lo, hi, 0), floor)
 
 
 @njit(cache=True, inline="always")
@@ -428,12 +448,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     ref_used = _rebuild_refs(F, face_alive, ref_face, tstart, tcount)
 
     cap = 3 * m + QUEUE_MARGIN
-    q = np.array([0, -1, N_BUCKETS, 0], np.int64)
-    head = -np.ones(N_BUCKETS, np.int64)
-    hnext = np.empty(cap, np.int64)
-    hkey = np.empty(cap, np.int64)
-    htag = np.empty(cap, np.int64)
-    hfree = np.empty(cap, np.int64)
+    queue, head = _new_queue(cap)
     total_area = W.sum() / 3.0
     floor = 1e-12 * max_error * max_error * max(total_area, 1e-300) / max(m, 1)
     qsum = np.empty(10)
@@ -444,7 +459,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
             a = F[f, c]
             b = F[f, (c + 1) % 3]
             if a < b and not locked[a] and not locked[b]:
-                _push_edge(Q, W, V, version, max_sq, edge_q, q, head, hnext, hkey, htag, hfree, floor, a, b)
+                _push_edge(Q, W, V, version, max_sq, edge_q, queue, head, floor, a, b)
 
     live = m
     worst = 0.0
@@ -456,11 +471,11 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     fan_pts = np.empty((MAX_VALENCE, 3, 3))
     fan_n = np.empty((MAX_VALENCE, 3))
     while live > target:
-        if q[0] + QUEUE_MARGIN > cap:
-            _compact_queue(q, head, hnext, hkey, htag, hfree, vertex_alive, version)
-            if q[0] + QUEUE_MARGIN > cap:
+        if head[USED] + QUEUE_MARGIN > cap:
+            _compact_queue(queue, head, vertex_alive, version)
+            if head[USED] + QUEUE_MARGIN > cap:
                 break
-        edge_key, edge_tag = _queue_pop(q, head, hnext, hkey, htag, hfree)
+        edge_key, edge_tag = _queue_pop(queue, head)
         if edge_key < 0:
             break
         stats[0] += 1
@@ -534,7 +549,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
         if not link_ok or common != 2 or n_a + n_b - 4 < 3:
             stats[2] += 1
             if tries < MAX_TRIES:
-                _queue_push(q, head, hnext, hkey, htag, hfree, RETRY_FACTOR * cost_now, edge_key,
+                _queue_push(queue, head, RETRY_FACTOR * cost_now, edge_key,
                             _edge_tag(version, a, b, tries + 1), floor)
             continue
         ok = False
@@ -562,13 +577,13 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
         if not ok:
             stats[3] += 1
             if tries < MAX_TRIES:
-                _queue_push(q, head, hnext, hkey, htag, hfree, RETRY_FACTOR * cost_now, edge_key,
+                _queue_push(queue, head, RETRY_FACTOR * cost_now, edge_key,
                             _edge_tag(version, a, b, tries + 1), floor)
             continue
         if worst_quality < MIN_QUALITY and tries < MAX_TRIES:
             stats[4] += 1
             penalised = (e + QUALITY_PENALTY * max_sq * (W[a] + W[b])) * (MIN_QUALITY / max(worst_quality, 1e-3))
-            _queue_push(q, head, hnext, hkey, htag, hfree, max(penalised, RETRY_FACTOR * cost_now), edge_key,
+            _queue_push(queue, head, max(penalised, RETRY_FACTOR * cost_now), edge_key,
                         _edge_tag(version, a, b, tries + 1), floor)
             continue
         stats[1] += 1
@@ -607,7 +622,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
             v = na[s] if s < n_a else nb[s - n_a]
             if v == a or v == b or not vertex_alive[v] or locked[v]:
                 continue
-            _push_edge(Q, W, V, version, max_sq, edge_q, q, head, hnext, hkey, htag, hfree, floor, a, v)
+            _push_edge(Q, W, V, version, max_sq, edge_q, queue, head, floor, a, v)
     # compact
     remap = -np.ones(n, np.int64)
     count = 0
@@ -629,7 +644,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
             for c in range(3):
                 out_f[k, c] = remap[F[f, c]]
             k += 1
-    stats[5] = q[3]
+    stats[5] = head[QUEUED]
     out_q = np.empty((count, 10))
     out_w = np.empty(count)
     for v in range(n):
