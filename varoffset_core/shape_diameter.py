@@ -249,7 +249,10 @@ def robust_thickness(lengths, cos_theta):
 
 @njit(cache=True, parallel=True)
 def _gaussian(points, normals, values, cell_start, cell_of, dims, sigma):
-    """Gaussian-weighted means over samples sorted by cell (cell c holds cell_start[c]:cell_start[c + 1])."""
+    """Gaussian-weighted means over samples sorted by cell (cell c holds cell_start[c]:cell_start[c + 1]).
+
+    The three neighbouring cells along z of each (x, y) cell column are one run of the sorted samples.
+    """
     n = points.shape[0]
     out = np.full(n, np.nan)
     cut2 = (3.0 * sigma) ** 2
@@ -259,26 +262,23 @@ def _gaussian(points, normals, values, cell_start, cell_of, dims, sigma):
         cx = ci // (dims[1] * dims[2])
         cy = (ci // dims[2]) % dims[1]
         cz = ci % dims[2]
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        mx, my, mz = normals[i, 0], normals[i, 1], normals[i, 2]
         wsum = 0.0
         vsum = 0.0
         for ax in range(max(cx - 1, 0), min(cx + 2, dims[0])):
             for ay in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-                for az in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-                    c = (ax * dims[1] + ay) * dims[2] + az
-                    for j in range(cell_start[c], cell_start[c + 1]):
-                        v = values[j]
-                        if v != v:
-                            continue
-                        if normals[i, 0] * normals[j, 0] + normals[i, 1] * normals[j, 1] \
-                                + normals[i, 2] * normals[j, 2] <= 0.0:
-                            continue
-                        d2 = (points[i, 0] - points[j, 0]) ** 2 + (points[i, 1] - points[j, 1]) ** 2 \
-                            + (points[i, 2] - points[j, 2]) ** 2
-                        if d2 > cut2:
-                            continue
-                        w = np.exp(-d2 * inv)
-                        wsum += w
-                        vsum += w * v
+                column = (ax * dims[1] + ay) * dims[2]
+                for j in range(cell_start[column + max(cz - 1, 0)], cell_start[column + min(cz + 2, dims[2])]):
+                    v = values[j]
+                    if v != v:
+                        continue
+                    d2 = (px - points[j, 0]) ** 2 + (py - points[j, 1]) ** 2 + (pz - points[j, 2]) ** 2
+                    if d2 > cut2 or mx * normals[j, 0] + my * normals[j, 1] + mz * normals[j, 2] <= 0.0:
+                        continue
+                    w = np.exp(-d2 * inv)
+                    wsum += w
+                    vsum += w * v
         if wsum > 0.0:
             out[i] = vsum / wsum
     return out
