@@ -197,31 +197,44 @@ def ray_lengths(caster: RayCaster, face_normals, origins, directions, step: floa
     return length
 
 
+ROBUST_BLOCK = 256
+
+
 @njit(cache=True, parallel=True)
 def _robust_mean(values):
     n, r = values.shape
     out = np.full(n, np.nan)
-    for i in prange(n):
-        buf = np.empty(r)
-        m = 0
-        for j in range(r):
-            v = values[i, j]
-            if v == v:
-                buf[m] = v
-                m += 1
-        if m == 0:
-            continue
-        s = np.sort(buf[:m])
-        med = s[m // 2] if m % 2 == 1 else 0.5 * (s[m // 2 - 1] + s[m // 2])
-        mean = s.mean()
-        std = np.sqrt(((s - mean) ** 2).mean())
-        total = 0.0
-        count = 0
-        for j in range(m):
-            if abs(s[j] - med) <= std + 1e-12:
+    for block in prange((n + ROBUST_BLOCK - 1) // ROBUST_BLOCK):
+        s = np.empty(r)
+        for i in range(block * ROBUST_BLOCK, min(n, (block + 1) * ROBUST_BLOCK)):
+            m = 0
+            for j in range(r):
+                v = values[i, j]
+                if v == v:
+                    k = m
+                    while k > 0 and s[k - 1] > v:
+                        s[k] = s[k - 1]
+                        k -= 1
+                    s[k] = v
+                    m += 1
+            if m == 0:
+                continue
+            med = s[m // 2] if m % 2 == 1 else 0.5 * (s[m // 2 - 1] + s[m // 2])
+            total = 0.0
+            for j in range(m):
                 total += s[j]
-                count += 1
-        out[i] = total / count if count > 0 else med
+            mean = total / m
+            spread = 0.0
+            for j in range(m):
+                spread += (s[j] - mean) ** 2
+            std = np.sqrt(spread / m)
+            total = 0.0
+            count = 0
+            for j in range(m):
+                if abs(s[j] - med) <= std + 1e-12:
+                    total += s[j]
+                    count += 1
+            out[i] = total / count if count > 0 else med
     return out
 
 
