@@ -199,5 +199,30 @@ def main(argv=None) -> int:
     return run_with_errors(job)
 
 
+def console_main() -> None:
+    """The console script: ``main()``, then leave without the interpreter's teardown.
+
+    Unloading numpy, scipy, numba and LLVM took 0.55–0.6 s after every run on the development
+    machine; by the time ``main`` returns or exits, every file it wrote is closed, so the
+    streams are flushed and the process ends at once with ``main``'s exit code. Internal
+    failures (exit 1 with a traceback) leave the ordinary way.
+    """
+    try:
+        code = main()
+    except SystemExit as exc:
+        code = exc.code
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        sys.stderr.write(f"{code}\n")
+        code = 1
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()
