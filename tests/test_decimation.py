@@ -5,7 +5,8 @@ import trimesh
 
 from tests.conftest import pymeshlab_self_intersections
 from varoffset_core.decimation import decimate, laplacian_smooth
-from varoffset_core.mesh_checks import shell_report
+from varoffset_core.mesh_checks import self_intersecting_faces, shell_report
+from varoffset_core.postprocess import smooth_without_crossings
 
 
 def test_sphere_reaches_target_within_error():
@@ -93,3 +94,17 @@ def test_halves_on_two_threads_join_into_closed_shells(monkeypatch):
     shells = shell_report(v, f)
     assert shells.closed and shells.shells == 2 and (shells.genus == 0).all()
     assert pymeshlab_self_intersections(v, f) == 0
+
+
+def test_smoothing_reports_the_crossings_of_the_mesh_it_returns():
+    sphere = trimesh.creation.icosphere(3)
+    smoothed, reverted, crossing = smooth_without_crossings(sphere.vertices, sphere.faces, 2, 0.05)
+    assert reverted == 0 and crossing.shape == (len(sphere.faces),) and not crossing.any()
+    assert 0 < np.abs(smoothed - sphere.vertices).max() <= 0.05 + 1e-12
+    a = trimesh.creation.box((2, 2, 2))
+    b = trimesh.creation.box((2, 2, 2))
+    b.apply_translation((1.0, 0.5, 0.3))
+    both = trimesh.util.concatenate([a, b])
+    for rounds in (0, 2):
+        _, _, crossing = smooth_without_crossings(both.vertices, both.faces, 1, 0.0, rounds=rounds)
+        assert crossing.any() and np.array_equal(crossing, self_intersecting_faces(both.vertices, both.faces))

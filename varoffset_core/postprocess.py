@@ -137,6 +137,8 @@ def smooth_without_crossings(vertices, faces, iterations: int, max_displacement:
     vertices : (n, 3) float64, mm
     reverted : int
         Vertices put back where they were.
+    crossing : (m,) bool
+        Faces of the returned mesh that still cross another (none, unless ``rounds`` ran out).
     """
     original = np.asarray(vertices, dtype=np.float64)
     smoothed = laplacian_smooth(original, faces, iterations, max_displacement)
@@ -144,11 +146,11 @@ def smooth_without_crossings(vertices, faces, iterations: int, max_displacement:
     for _ in range(rounds):
         crossing = self_intersecting_faces(smoothed, faces)
         if not crossing.any():
-            break
+            return smoothed, int(reverted.sum()), crossing
         ring = ring_around(faces, crossing, len(original))
         reverted |= ring
         smoothed[ring] = original[ring]
-    return smoothed, int(reverted.sum())
+    return smoothed, int(reverted.sum()), self_intersecting_faces(smoothed, faces)
 
 
 def postprocess_mesh(vertices, faces, part_vertices, body_probe_points, target_faces: int, max_error: float,
@@ -199,10 +201,9 @@ def postprocess_mesh(vertices, faces, part_vertices, body_probe_points, target_f
         notes.append(f"decimation left {int(crossing.sum())} self-intersecting faces at a bound of {bound:.3g} mm; "
                      "decimated again at half the bound")
     if smooth_iterations > 0 and not crossing.any():
-        dv, reverted = smooth_without_crossings(dv, df, smooth_iterations, SMOOTHING_SHARE * max_error)
+        dv, reverted, crossing = smooth_without_crossings(dv, df, smooth_iterations, SMOOTHING_SHARE * max_error)
         if reverted:
             notes.append(f"smoothing undone at {reverted} vertices where it made faces cross")
-        crossing = self_intersecting_faces(dv, df)
     report(progress, "postprocess", 0.7)
     checks = check_offset_mesh(dv, df, part_vertices, require_all_inside, crossing=crossing)
     report(progress, "postprocess", 1.0)
