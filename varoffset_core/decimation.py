@@ -706,12 +706,12 @@ def _decimate_in_halves(vertices, faces, target, max_error):
     over (or, for the locked ones, taken whole from the input), so the error
     bound still refers to the marching cubes surface.
     """
-    axis = int(np.argmax(np.ptp(vertices, axis=0)))
+    axis = int(np.argmax([np.ptp(vertices[:, k]) for k in range(3)]))
     split = float(np.median(vertices[:, axis]))
     side = vertices[:, axis] >= split
-    face_side = side[faces]
-    left = ~face_side.any(axis=1)
-    right = face_side.all(axis=1)
+    corner_side = [side[faces[:, c]] for c in range(3)]
+    left = ~(corner_side[0] | corner_side[1] | corner_side[2])
+    right = corner_side[0] & corner_side[1] & corner_side[2]
     seam = ~(left | right)
     locked = np.zeros(len(vertices), np.bool_)
     locked[faces[seam].ravel()] = True
