@@ -175,10 +175,11 @@ def ray_lengths(caster: RayCaster, face_normals, origins, directions, step: floa
     active = np.flatnonzero(entering)
     dirs = directions[active].astype(np.float64)
     depth = np.full(active.size, 2, np.int64)
-    travelled = distance[active] + step
+    travelled = distance[active].astype(np.float64) + step
     position = origins[active] + travelled[:, None] * dirs
     for _ in range(MAX_CROSSINGS - 1):
         dist, face = caster.local_first_hits(position, dirs)
+        dist = dist.astype(np.float64)
         hit = face >= 0
         if not hit.all():
             active, dist, face, position, dirs = active[hit], dist[hit], face[hit], position[hit], dirs[hit]
