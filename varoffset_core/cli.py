@@ -199,13 +199,26 @@ def main(argv=None) -> int:
     return run_with_errors(job)
 
 
-def console_main() -> None:
-    """The console script: ``main()``, then leave without the interpreter's teardown.
+def exit_without_teardown(code: int):
+    """Flush the standard streams and end the process at once with ``code``.
 
     Unloading numpy, scipy, numba and LLVM took 0.55–0.6 s after every run on the development
-    machine; by the time ``main`` returns or exits, every file it wrote is closed, so the
-    streams are flushed and the process ends at once with ``main``'s exit code. Internal
-    failures (exit 1 with a traceback) leave the ordinary way.
+    machine. Only for the end of a process whose files are all closed (the command lines, the
+    FreeCAD worker); nothing registered with ``atexit`` runs.
+    """
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+    os._exit(code)
+
+
+def console_main() -> None:
+    """The console script: ``main()``, then ``exit_without_teardown`` with its exit code.
+
+    By the time ``main`` returns or exits, every file it wrote is closed. Internal failures
+    (exit 1 with a traceback) leave the ordinary way.
     """
     try:
         code = main()
@@ -216,12 +229,7 @@ def console_main() -> None:
     elif not isinstance(code, int):
         sys.stderr.write(f"{code}\n")
         code = 1
-    try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    except (OSError, ValueError):
-        pass
-    os._exit(code)
+    exit_without_teardown(code)
 
 
 if __name__ == "__main__":

@@ -212,4 +212,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from .cli import exit_without_teardown
+
+    exit_without_teardown(main())
