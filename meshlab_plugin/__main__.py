@@ -1,7 +1,7 @@
 """``python -m meshlab_plugin``: see ``meshlab_plugin.cli``."""
 
-import sys
+from varoffset_core.cli import exit_after
 
 from .cli import main
 
-sys.exit(main())
+exit_after(main)

@@ -199,13 +199,24 @@ def main(argv=None) -> int:
     return run_with_errors(job)
 
 
-def exit_without_teardown(code: int):
-    """Flush the standard streams and end the process at once with ``code``.
+def exit_after(entry) -> None:
+    """Run a command line's ``entry()``, flush the standard streams and end the process at once.
 
     Unloading numpy, scipy, numba and LLVM took 0.55–0.6 s after every run on the development
-    machine. Only for the end of a process whose files are all closed (the command lines, the
-    FreeCAD worker); nothing registered with ``atexit`` runs.
+    machine; by the time ``entry`` returns or exits, every file it wrote is closed, so the
+    process ends with its exit code without that teardown (nothing registered with ``atexit``
+    runs). Internal failures (an exception other than ``SystemExit``: exit 1 with a traceback)
+    leave the ordinary way. For the command lines and the FreeCAD worker only.
     """
+    try:
+        code = entry()
+    except SystemExit as exc:
+        code = exc.code
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        sys.stderr.write(f"{code}\n")
+        code = 1
     try:
         sys.stdout.flush()
         sys.stderr.flush()
@@ -215,21 +226,8 @@ def exit_without_teardown(code: int):
 
 
 def console_main() -> None:
-    """The console script: ``main()``, then ``exit_without_teardown`` with its exit code.
-
-    By the time ``main`` returns or exits, every file it wrote is closed. Internal failures
-    (exit 1 with a traceback) leave the ordinary way.
-    """
-    try:
-        code = main()
-    except SystemExit as exc:
-        code = exc.code
-    if code is None:
-        code = 0
-    elif not isinstance(code, int):
-        sys.stderr.write(f"{code}\n")
-        code = 1
-    exit_without_teardown(code)
+    """The ``varoffset`` console script and ``python -m varoffset_core``: ``main()`` through ``exit_after``."""
+    exit_after(main)
 
 
 if __name__ == "__main__":

@@ -212,6 +212,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from .cli import exit_without_teardown
+    from .cli import exit_after
 
-    exit_without_teardown(main())
+    exit_after(main)
