@@ -36,9 +36,9 @@ class RayCaster:
     >>> import trimesh
     >>> box = trimesh.creation.box((2, 2, 2))
     >>> caster = RayCaster(box.vertices, box.faces)
-    >>> t, face = caster.first_hits(np.zeros((1, 3)), np.array([[1.0, 0, 0]]))
-    >>> round(float(t[0]), 6)
-    1.0
+    >>> t, face = caster.local_first_hits(caster.local([[0.0, 0, 0]]), np.float32([[1, 0, 0]]))
+    >>> round(float(t[0]), 6), bool(face[0] >= 0)
+    (1.0, True)
     """
 
     def __init__(self, vertices, faces):
@@ -58,28 +58,6 @@ class RayCaster:
     def local(self, points) -> np.ndarray:
         """Points in the caster's frame: ``(points - shift)`` as (k, 3) float32, mm."""
         return (np.asarray(points, dtype=np.float64) - self.shift).astype(np.float32)
-
-    def first_hits(self, origins, directions):
-        """Distance and triangle of the first hit of each ray.
-
-        Parameters
-        ----------
-        origins : (k, 3) float, mm
-        directions : (k, 3) float
-            Unit vectors.
-
-        Returns
-        -------
-        distance : (k,) float64, mm
-            ``inf`` where nothing is hit.
-        face : (k,) int64
-            -1 where nothing is hit.
-        """
-        distance, face = self.local_first_hits(self.local(origins), np.asarray(directions, dtype=np.float32))
-        distance = distance.astype(np.float64)
-        face = face.astype(np.int64)
-        distance[face < 0] = np.inf
-        return distance, face
 
     def local_first_hits(self, origins, directions):
         """First hits of rays given in the caster's frame, as Embree returns them.
