@@ -279,8 +279,8 @@ def crossing_cells(field):
 
     Marching cubes visits only the cells that this marks, which makes no
     difference to its output (cells without a sign change give no triangles)
-    and saves it the scan of the others, about two thirds of its time on an
-    offset field at 256 voxels.
+    and saves it the scan of the others, about a third of its time on an
+    offset field at 256 voxels (1.03 -> 0.68 s on the U-shape).
 
     Parameters
     ----------
