@@ -162,7 +162,8 @@ def ray_lengths(caster: RayCaster, face_normals, origins, directions, step: floa
     >>> import trimesh
     >>> box = trimesh.creation.box((2, 2, 2))
     >>> caster = RayCaster(box.vertices, box.faces)
-    >>> ray_lengths(caster, box.face_normals, caster.local([[0.0, 0, 0]]), np.float32([[0, 0, 1]]), 1e-4)
+    >>> length = ray_lengths(caster, box.face_normals, caster.local([[0.0, 0, 0]]), np.float32([[0, 0, 1]]), 1e-4)
+    >>> np.round(length, 5)  # Embree works in float32, so the last digits vary with its code path
     array([1.])
     """
     face_normals = np.ascontiguousarray(face_normals, dtype=np.float64)
