@@ -91,3 +91,28 @@ def test_constant_map_takes_samples_only_when_asked():
     assert distance.max() < 1e-6
     assert np.allclose(result.thickness_at([[0, 0, 1.5]]), 3.0, atol=0.1)
     assert result.fields["thickness"].shape == fields["radius"].shape
+
+
+def test_a_grid_too_coarse_for_the_radius_is_warned_about_before_the_work():
+    def stop(stage, fraction):
+        if stage in ("medial_axis", "offset_field"):
+            raise Cancelled("stop")
+
+    from varoffset_core.pipeline import CoarseGridWarning
+
+    cube = trimesh.creation.box((100, 100, 100))
+    with pytest.warns(CoarseGridWarning, match="--resolution"), pytest.raises(Cancelled):
+        compute_offset(cube, OffsetParams(resolution=32, radius_map="constant:4"), progress=stop)
+    with pytest.warns(CoarseGridWarning), pytest.raises(Cancelled):
+        compute_offset(cube, OffsetParams(resolution=32, radius_map="constant:4", medial_axis=False), progress=stop)
+
+
+def test_scale_on_top_of_the_files_units_is_warned_about():
+    from varoffset_core.mesh_input import FILE_UNITS_PREFIX, PartScaleWarning, prepare_part
+
+    box = trimesh.creation.box((10, 10, 10))
+    with pytest.warns(PartScaleWarning, match="multiplies them again"):
+        part = prepare_part(box, scale=25.4, units=FILE_UNITS_PREFIX + "STEP)")
+    assert np.isclose(np.ptp(part.vertices[:, 0]), 254.0)
+    prepare_part(box, scale=25.4)
+    prepare_part(box, scale=1.0, units=FILE_UNITS_PREFIX + "STEP)")

@@ -28,6 +28,7 @@ STEP_ANGULAR_TOLERANCE_RAD = 0.1
 SMALL_PART_MM = 1.0
 LARGE_PART_MM = 10_000.0
 INCH_LIKE_MM = 10.0
+FILE_UNITS_PREFIX = "mm (from "
 
 _UNIT_TO_MM = {
     "micron": 1e-3, "microns": 1e-3, "micrometer": 1e-3, "micrometers": 1e-3,
@@ -145,7 +146,7 @@ def load_part_file(path) -> tuple:
         if name not in _UNIT_TO_MM:
             raise InputError(f"3MF file {path!r} declares unknown units {name!r} — re-export it in millimetres")
         factor = _UNIT_TO_MM[name]
-        units = f"mm (from 3MF: {name})"
+        units = f"{FILE_UNITS_PREFIX}3MF: {name})"
     if isinstance(loaded, trimesh.Scene):
         if not loaded.geometry:
             raise InputError(f"{path!r} holds no geometry — give a mesh with triangles")
@@ -187,7 +188,7 @@ def _load_step(path):
                                       np.asarray(triangles, dtype=np.int64), process=True))
     if not meshes:
         raise InputError(f"STEP file {path!r} tessellated to no triangles — check the solids")
-    return trimesh.util.concatenate(meshes), "mm (from STEP)"
+    return trimesh.util.concatenate(meshes), f"{FILE_UNITS_PREFIX}STEP)"
 
 
 def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: str = "") -> PartMesh:
@@ -200,7 +201,9 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     scale : float
         Multiplies the coordinates.
     units : str
-        Description of the units, kept in the report.
+        Description of the units, kept in the report; one that starts with
+        ``FILE_UNITS_PREFIX`` (the file stated its units, which
+        ``load_part_file`` has applied) gets a warning when ``scale`` is not 1.
     source : str
         Name of the input, for messages.
 
@@ -225,6 +228,10 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     if not (np.isfinite(scale) and scale > 0):
         raise ParameterError(f"--scale must be a positive number, got {scale}")
     name = source or "the input"
+    if scale != 1.0 and units.startswith(FILE_UNITS_PREFIX):
+        warnings.warn(f"{name} states its units, which are applied already ({units}), and --scale {scale:g} "
+                      "multiplies them again — leave --scale out unless the file's units are wrong",
+                      PartScaleWarning, stacklevel=2)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
     if faces.ndim != 2 or faces.shape[0] == 0 or faces.shape[1] != 3:
