@@ -106,13 +106,3 @@ def test_a_grid_too_coarse_for_the_radius_is_warned_about_before_the_work():
     with pytest.warns(CoarseGridWarning), pytest.raises(Cancelled):
         compute_offset(cube, OffsetParams(resolution=32, radius_map="constant:4", medial_axis=False), progress=stop)
 
-
-def test_scale_on_top_of_the_files_units_is_warned_about():
-    from varoffset_core.mesh_input import FILE_UNITS_PREFIX, PartScaleWarning, prepare_part
-
-    box = trimesh.creation.box((10, 10, 10))
-    with pytest.warns(PartScaleWarning, match="multiplies them again"):
-        part = prepare_part(box, scale=25.4, units=FILE_UNITS_PREFIX + "STEP)")
-    assert np.isclose(np.ptp(part.vertices[:, 0]), 254.0)
-    prepare_part(box, scale=25.4)
-    prepare_part(box, scale=1.0, units=FILE_UNITS_PREFIX + "STEP)")

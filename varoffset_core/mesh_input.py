@@ -29,6 +29,7 @@ SMALL_PART_MM = 1.0
 LARGE_PART_MM = 10_000.0
 INCH_LIKE_MM = 10.0
 FILE_UNITS_PREFIX = "mm (from "
+MERGE_DIGITS = 8
 
 _UNIT_TO_MM = {
     "micron": 1e-3, "microns": 1e-3, "micrometer": 1e-3, "micrometers": 1e-3,
@@ -242,8 +243,8 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     if bad.any():
         raise InputError(f"{name} has {int(bad.sum())} vertices with NaN or infinite coordinates — "
                          "repair or re-export the mesh")
-    vertices = vertices * float(scale)
-    clean = trimesh.Trimesh(vertices, faces, process=True, validate=False)
+    vertices, faces = merge_coincident_vertices(vertices * float(scale), faces)
+    clean = trimesh.Trimesh(vertices, faces, process=False, validate=False)
     keep = clean.nondegenerate_faces(height=1e-12 * max(float(np.ptp(clean.vertices, axis=0).max()), 1e-300))
     if not keep.all():
         clean.update_faces(keep)
@@ -272,6 +273,50 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     return PartMesh(vertices=vertices, faces=faces, face_normals=normals, body_of_face=body_of_face,
                     body_bounds=bounds, watertight=bool((edges.uses == 2).all()), boundary_edges=boundary,
                     units=units, flipped_bodies=flipped, source=source)
+
+
+def merge_coincident_vertices(vertices, faces, digits: int = MERGE_DIGITS):
+    """One vertex for each group of vertices that agree to ``digits`` decimals; unreferenced ones dropped.
+
+    The same result as trimesh's ``merge_vertices`` (kept vertices in order of first use, the
+    first of each group), which ``Trimesh(process=True)`` runs: there an ``argsort`` of rows
+    viewed as raw bytes takes 0.4 s for the 606k corners of a 202k-triangle STL, here a
+    ``lexsort`` of the three integer columns 0.15 s.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, mm
+    faces : (m, 3) int
+
+    Returns
+    -------
+    vertices : (n', 3) float64, mm
+    faces : (m, 3) int64
+
+    Examples
+    --------
+    >>> v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 1e-12], [5, 5, 5]], float)
+    >>> merged_v, merged_f = merge_coincident_vertices(v, np.array([[0, 1, 2], [3, 2, 1]]))
+    >>> len(merged_v), merged_f.tolist()
+    (3, [[0, 1, 2], [1, 2, 1]])
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    kept = np.flatnonzero(used_vertices(faces, len(vertices)))
+    key = np.round(vertices[kept] * 10.0 ** digits).astype(np.int64)
+    order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))
+    key = key[order]
+    starts = np.empty(len(key), bool)
+    starts[:1] = True
+    np.any(key[1:] != key[:-1], axis=1, out=starts[1:])
+    group_sorted = np.cumsum(starts) - 1
+    first = order[starts]
+    by_first = np.argsort(first, kind="stable")
+    rank = np.empty_like(by_first)
+    rank[by_first] = np.arange(by_first.size)
+    new_index = np.zeros(len(vertices), np.int64)
+    new_index[kept[order]] = rank[group_sorted]
+    return vertices[kept[first[by_first]]], new_index[faces]
 
 
 def used_vertices(faces, n_vertices: int) -> np.ndarray:
