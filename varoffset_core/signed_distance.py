@@ -76,6 +76,37 @@ def _chunk_triangles(tri_min_x, tri_max_x, grid: VoxelGrid, band: float, n_chunk
     return tri_ids[order], starts.astype(np.int64), edges
 
 
+@njit(cache=True, inline="always")
+def _footprint_span(tri, u, v, pu, band, twice_area, v_lo, v_hi):
+    """Part of the span [v_lo, v_hi] (mm) on the line u = pu inside the triangle's (u, v) projection grown by ``band``.
+
+    Each side's line is moved outward by ``band`` (plus a rounding margin), a
+    triangle that holds the projection's ``band``-neighbourhood; a node within
+    ``band`` of the triangle projects into it, since projection shortens
+    distances. Returns an empty span (lo > hi) where the line misses it.
+    """
+    if twice_area == 0.0:
+        return v_lo, v_hi
+    orient = 1.0 if twice_area > 0.0 else -1.0
+    for i in range(3):
+        j = (i + 1) % 3
+        eu = tri[j, u] - tri[i, u]
+        ev = tri[j, v] - tri[i, v]
+        length = np.sqrt(eu * eu + ev * ev)
+        if length == 0.0:
+            continue
+        nu = -ev * orient / length
+        nv = eu * orient / length
+        reach = -(band * (1.0 + 1e-9) + 1e-12) - nu * (pu - tri[i, u])
+        if nv > 0.0:
+            v_lo = max(v_lo, tri[i, v] + reach / nv)
+        elif nv < 0.0:
+            v_hi = min(v_hi, tri[i, v] + reach / nv)
+        elif reach > 0.0:
+            return v_hi + 1.0, v_lo - 1.0
+    return v_lo, v_hi
+
+
 @njit(cache=True, parallel=True)
 def _band_scan(tris, normals, tri_list, chunk_start, chunk_edges, origin, h, shape, band, dist2, tri_of):
     n_chunks = chunk_start.shape[0] - 1
@@ -105,9 +136,15 @@ def _band_scan(tris, normals, tri_list, chunk_start, chunk_edges, origin, h, sha
             u = (w + 1) % 3
             v = (w + 2) % 3
             nw = nrm[w]
+            twice_area = ((tri[1, u] - tri[0, u]) * (tri[2, v] - tri[0, v])
+                          - (tri[2, u] - tri[0, u]) * (tri[1, v] - tri[0, v]))
             for iu in range(lo[u], hi[u] + 1):
                 pu = origin[u] + h * iu
-                for iv in range(lo[v], hi[v] + 1):
+                v_lo, v_hi = _footprint_span(tri, u, v, pu, band, twice_area,
+                                             origin[v] + h * (lo[v] - 1), origin[v] + h * (hi[v] + 1))
+                iv_lo = max(lo[v], int(np.ceil((v_lo - origin[v]) / h)))
+                iv_hi = min(hi[v], int(np.floor((v_hi - origin[v]) / h)))
+                for iv in range(iv_lo, iv_hi + 1):
                     pv = origin[v] + h * iv
                     s = nrm[u] * (pu - tri[0, u]) + nrm[v] * (pv - tri[0, v])
                     w0 = tri[0, w] + (-s - band) / nw
