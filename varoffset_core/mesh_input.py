@@ -279,9 +279,9 @@ def merge_coincident_vertices(vertices, faces, digits: int = MERGE_DIGITS):
     """One vertex for each group of vertices that agree to ``digits`` decimals; unreferenced ones dropped.
 
     The same result as trimesh's ``merge_vertices`` (kept vertices in order of first use, the
-    first of each group), which ``Trimesh(process=True)`` runs: there an ``argsort`` of rows
-    viewed as raw bytes takes 0.4 s for the 606k corners of a 202k-triangle STL, here a
-    ``lexsort`` of the three integer columns 0.15 s.
+    first of each group), which ``Trimesh(process=True)`` runs; that sorts rows viewed as raw
+    bytes, this ``lexsort``s the three integer columns: 0.46–0.60 s against 0.20 s for the
+    606k corners of a 202k-triangle STL.
 
     Parameters
     ----------

@@ -4,7 +4,7 @@ Three steps:
 
 1. **Narrow band**: the exact distance to the triangles at every node closer
    than ``band`` voxels, with its closest point, by a compiled scan of each
-   triangle's slab of nodes (``_band_scan``).
+   triangle's slab of nodes, row by row within its grown footprint (``_band_scan``).
 2. **Sign**: in the band, the side of the closest feature's angle-weighted
    pseudonormal (Bærentzen & Aanæs, IEEE TVCG 11(3), 2005), exact on closed,
    consistently oriented surfaces. Where that does not hold — the closest
@@ -78,7 +78,7 @@ def _chunk_triangles(tri_min_x, tri_max_x, grid: VoxelGrid, band: float, n_chunk
 
 @njit(cache=True, inline="always")
 def _footprint_span(tri, u, v, pu, band, twice_area, v_lo, v_hi):
-    """Part of the span [v_lo, v_hi] (mm) on the line u = pu inside the triangle's (u, v) projection grown by ``band``.
+    """Part of [v_lo, v_hi] (mm) on the line u = pu inside the triangle's (u, v) projection grown by ``band``.
 
     Each side's line is moved outward by ``band`` (plus a rounding margin), a
     triangle that holds the projection's ``band``-neighbourhood; a node within
