@@ -16,8 +16,8 @@ import os
 import re
 import sys
 
-from varoffset_core.cli import OUTPUT_SUFFIXES, add_offset_options, check_output_path, fail, params_from_args, \
-    run_with_errors, show_warnings_as_lines
+from varoffset_core.cli import OUTPUT_SUFFIXES, add_offset_options, announce_compilation, check_output_path, fail, \
+    params_from_args, run_with_errors, show_warnings_as_lines
 
 PROG = "meshlab_plugin"
 PROJECT_SUFFIXES = (".mlp",)
@@ -102,6 +102,8 @@ def main(argv=None) -> int:
     if args.report:
         check_output_path(args.report, "--report", (".json",), prog=PROG)
     show_warnings_as_lines(PROG)
+    if not args.quiet:
+        announce_compilation(PROG)
 
     def job():
         import pymeshlab

@@ -148,3 +148,27 @@ def test_console_script_and_help():
                    "--smooth-iterations", "--inner-offset", "--inner-output", "--scale", "--max-memory-gb",
                    "--report", "--fields", "--quiet", "paper"):
         assert option in run.stdout, option
+
+
+def test_compilation_is_announced_once_and_only_when_numba_compiles():
+    import io
+
+    from numba import njit
+    from numba.core import event
+
+    from varoffset_core.cli import COMPILING_NOTICE, compilation_notice
+
+    @njit
+    def twice(x):
+        return 2 * x
+
+    stream = io.StringIO()
+    with event.install_listener("numba:compile", compilation_notice(stream)):
+        assert twice(2) == 4 and twice(2.5) == 5.0
+        twice(3)
+    assert stream.getvalue().count(COMPILING_NOTICE) == 1
+
+    quiet = io.StringIO()
+    with event.install_listener("numba:compile", compilation_notice(quiet)):
+        twice(4)
+    assert quiet.getvalue() == ""

@@ -155,6 +155,43 @@ def show_warnings_as_lines(prog: str = PROG) -> None:
     warnings.showwarning = show
 
 
+COMPILING_NOTICE = ("compiling the numba kernels for this machine: the first run after installing or updating "
+                    "takes 1–3 minutes longer; later runs load them from the cache")
+
+
+def compilation_notice(stream=None, prog: str = PROG):
+    """A numba ``numba:compile`` listener that says once on ``stream`` that kernels are being compiled.
+
+    Numba raises that event only for a kernel without machine code cached for this machine and
+    source, so a run that loads every kernel from ``__pycache__`` says nothing. Register it with
+    ``numba.core.event.register("numba:compile", listener)`` (or ``install_listener`` for a scope).
+    """
+    from numba.core import event
+
+    class CompilationNotice(event.Listener):
+        def __init__(self):
+            self.said = False
+
+        def on_start(self, ev):
+            if not self.said:
+                self.said = True
+                out = stream if stream is not None else sys.stderr
+                out.write(f"\r{prog}: {COMPILING_NOTICE}\n")
+                out.flush()
+
+        def on_end(self, ev):
+            pass
+
+    return CompilationNotice()
+
+
+def announce_compilation(prog: str = PROG) -> None:
+    """Register ``compilation_notice`` for the rest of the process (the command lines, unless ``--quiet``)."""
+    from numba.core import event
+
+    event.register("numba:compile", compilation_notice(prog=prog))
+
+
 def main(argv=None) -> int:
     """Entry point of ``varoffset``."""
     parser = build_parser()
@@ -168,6 +205,8 @@ def main(argv=None) -> int:
         if getattr(args, name):
             check_output_folder(getattr(args, name), f"--{name}")
     show_warnings_as_lines()
+    if not args.quiet:
+        announce_compilation()
 
     def job():
         from .pipeline import compute_offset
