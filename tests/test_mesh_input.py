@@ -14,10 +14,9 @@ def test_vertex_merge_matches_trimesh_on_a_triangle_soup():
     rng = np.random.default_rng(3)
     soup = sphere.vertices[sphere.faces].reshape(-1, 3) * 37.0
     soup += rng.choice([0.0, 1e-10, -1e-10], size=soup.shape)
-    vertices = np.concatenate([soup, rng.normal(size=(50, 3))])
     order = rng.permutation(len(soup))
-    faces = np.argsort(order)[np.arange(len(soup))].reshape(-1, 3)
-    vertices[: len(soup)] = soup[order]
+    vertices = np.concatenate([soup[order], rng.normal(size=(50, 3))])
+    faces = np.argsort(order).reshape(-1, 3)
     reference = trimesh.Trimesh(vertices, faces, process=True, validate=False)
     merged_v, merged_f = merge_coincident_vertices(vertices, faces)
     assert len(sphere.vertices) <= len(merged_v) < len(soup) // 4

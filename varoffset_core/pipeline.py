@@ -193,14 +193,15 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     lap("signed_distance")
 
     min_distance = max(params.medial_min_distance, MEDIAL_MIN_VOXELS * h)
-    if MEDIAL_MIN_VOXELS * h >= radius_map.smallest:
+    coarse = MEDIAL_MIN_VOXELS * h >= radius_map.smallest
+    if coarse:
         warnings.warn(f"the voxel size ({h:.3g} mm) is at or above half the smallest offset radius "
                       f"({radius_map.smallest:.3g} mm), so the grid is too coarse for this offset: it cannot follow "
                       "the wall thickness, the medial-axis cut barely reaches into it and it may not contain the "
                       "part — raise --resolution or give a smaller --voxel-size (and check the part's units)",
                       CoarseGridWarning, stacklevel=2)
     if params.medial_axis:
-        if radius_map.smallest > MEDIAL_MIN_VOXELS * h and min_distance >= radius_map.smallest:
+        if not coarse and min_distance >= radius_map.smallest:
             warnings.warn(f"the medial-axis clamp ({min_distance:.3g} mm) is at or above the smallest offset radius "
                           f"({radius_map.smallest:.3g} mm), so the cut barely reaches into the offset — lower "
                           "--medial-min-distance or raise --min-offset", MedialClampWarning, stacklevel=2)
