@@ -254,14 +254,14 @@ class System:
         """The same system with linear conduction (the latent heat left out)."""
         return replace(self, latent=None, _reference=None)
 
-    def step(self, T: np.ndarray, Bu: np.ndarray | None = None) -> np.ndarray:
+    def step(self, T: np.ndarray, Bu: np.ndarray | None = None, guess: np.ndarray | None = None) -> np.ndarray:
         """One implicit Euler step of an (n,) or (n, m) state under the forcing ``Bu`` (same shape, W/K·°C;
-        None for none)."""
+        None for none). ``guess``: where conjugate gradients start (default T); the direct solver ignores it."""
         if T.ndim == 2:
             return self.advance(T, Bu, 1)
         rhs = self.capacity * T if Bu is None else self.capacity * T + Bu
         if self.latent is None:
-            return self.linear.solve(rhs, T)
+            return self.linear.solve(rhs, T if guess is None else guess)
         return self._latent_step(T, rhs)
 
     def advance(self, T: np.ndarray, F: np.ndarray | None, steps: int) -> np.ndarray:
@@ -273,8 +273,9 @@ class System:
         """
         if T.ndim == 1:
             with _one_blas_thread():
+                before = None
                 for _ in range(steps):
-                    T = self.step(T, F)
+                    T, before = self.step(T, F, _extrapolated(T, before)), T
             return T
         if self.latent is not None or self.linear.kind != "direct":
             return np.column_stack([self.advance(T[:, j], None if F is None else F[:, j], steps)
@@ -504,8 +505,9 @@ def _forward(system: System, T0: np.ndarray, u: np.ndarray, n_tc: int, inner: sp
     n = 0
     lat = system.latent
     history = None if lat is None else [_latent_record(lat, T)]
+    before = None
     while n < max_steps:
-        T = system.step(T, Bu)
+        T, before = system.step(T, Bu, _extrapolated(T, before)), T
         n += 1
         if history is not None:
             history.append(_latent_record(lat, T))
@@ -539,6 +541,15 @@ def _forward(system: System, T0: np.ndarray, u: np.ndarray, n_tc: int, inner: sp
     first[first == -2] = -1
     return Forward(T_tc=T_tc, step_first=first, values=values, steps_run=n, mean_T=acc / n_tc, penalised=penalised,
                    latent=history)
+
+
+def _extrapolated(current: np.ndarray, before: np.ndarray | None) -> np.ndarray:
+    """Where conjugate gradients start on the next time step: the linear extrapolation 2 xⁿ − xⁿ⁻¹ of the
+    last two states (the state itself at the first step). A cooling transient is smooth in time, so this
+    starts closer than xⁿ and saves iterations; the stopping test, hence the accuracy, is unchanged."""
+    if before is None:
+        return current
+    return 2.0 * current - before
 
 
 def _latent_record(lat: Latent, T: np.ndarray):
@@ -580,6 +591,7 @@ def _adjoint(system: System, steps_run: int, sources, initial: bool = False, lat
         raise ValueError("adjoint with latent heat needs the forward run's Forward.latent (steps_run + 1 records)")
     lam = np.zeros(system.n)
     acc = np.zeros(system.n)
+    before = None
     for n in range(steps_run, 0, -1):
         rhs = system.capacity * lam
         extra = None
@@ -592,7 +604,9 @@ def _adjoint(system: System, steps_run: int, sources, initial: bool = False, lat
         s = sources(n)
         if s is not None:
             rhs = rhs + s
-        lam = system.linear.solve(rhs, lam) if extra is None else system._jacobian_solve(extra, rhs, lam)
+        guess = _extrapolated(lam, before)
+        before = lam
+        lam = system.linear.solve(rhs, guess) if extra is None else system._jacobian_solve(extra, rhs, guess)
         acc += lam
     if initial:
         d0 = system.capacity * lam
