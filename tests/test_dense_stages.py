@@ -116,7 +116,10 @@ def test_in_place_refine_sweep_equals_a_sweep_into_a_second_grid():
     plane = 11 * 12
     for i in range(13):
         out_tri, out_dist = np.empty(plane, np.int32), np.empty(plane, np.float32)
-        _refine_plane(tri, dist, part.triangles, origin, h, shape, 2.5, i, active, want_changed, out_tri, out_dist)
+        below = tri[max(i - 1, 0) * plane:max(i, 1) * plane]
+        above = tri[min(i + 1, 12) * plane:(min(i + 1, 12) + 1) * plane]
+        _refine_plane(dist, part.triangles, origin, h, shape, 2.5, i, below, tri[i * plane:(i + 1) * plane], above,
+                      active, want_changed, out_tri, out_dist)
         rows = np.repeat(active[i], 12)
         want_tri[i * plane:(i + 1) * plane][rows] = out_tri[rows]
         want_dist[i * plane:(i + 1) * plane][rows] = out_dist[rows]

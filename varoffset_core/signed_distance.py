@@ -506,98 +506,102 @@ def _distance_to_labels(tri_grid, tris, origin, h, shape, out):
 
 
 @njit(cache=True, inline="always")
-def _neighbour_rows(i, j, nx, ny, nz, rows):
-    """Flat starts of the (i + di, j + dj) rows inside the grid, di and dj in -1..1 in that order; their count."""
-    n_rows = 0
-    for di in range(-1, 2):
-        ii = i + di
-        if ii < 0 or ii >= nx:
-            continue
-        for dj in range(-1, 2):
-            jj = j + dj
-            if jj < 0 or jj >= ny:
-                continue
-            rows[n_rows] = (ii * ny + jj) * nz
-            n_rows += 1
-    return n_rows
-
-
-@njit(cache=True, parallel=True)
-def _refine_plane(tri_grid, dist, tris, origin, h, shape, limit, i, active_rows, changed_rows, tri_out, dist_out):
-    """One Jacobi sweep's new values of plane ``i`` into ``tri_out`` and ``dist_out`` ((ny * nz,) each).
-
-    A node takes a neighbour's triangle (26-neighbourhood) when that one is closer. Nodes farther than
-    ``limit`` (mm) keep theirs, and so do the (i, j) rows not marked in ``active_rows`` ((nx, ny) bool:
-    rows next to a change of the previous sweep, where nothing else can change; their output rows are
-    left unwritten). ``changed_rows[i, j]`` is set where a node of the row took another triangle. Within
-    a row, the nodes whose 26 neighbours all carry their own triangle are found first, by whole-row
-    comparisons (xor of triangle ids, which vectorises); only the others compute distances, once per
-    distinct neighbouring triangle.
-    """
-    nx, ny, nz = shape[0], shape[1], shape[2]
-    px = origin[0] + h * i
-    n_blocks = min(ny, 64)
-    for block in prange(n_blocks):
-        differs = np.empty(nz, tri_grid.dtype)
-        seen = np.empty(27, tri_grid.dtype)
-        rows = np.empty(9, np.int64)
-        for j in range(block * ny // n_blocks, (block + 1) * ny // n_blocks):
-            changed_rows[i, j] = False
-            if not active_rows[i, j]:
-                continue
-            row = (i * ny + j) * nz
-            out = j * nz
-            n_rows = _neighbour_rows(i, j, nx, ny, nz, rows)
-            differs[:] = 0
-            here = tri_grid[row:row + nz]
-            # differs[k] != 0 where some 26-neighbour of node k carries another triangle (own row included);
-            # three shifted whole-row passes, which vectorise, instead of 26 tests per node
-            for r in range(n_rows):
-                other = tri_grid[rows[r]:rows[r] + nz]
-                for k in range(nz - 1):
-                    differs[k] |= other[k + 1] ^ here[k]
-                for k in range(nz):
-                    differs[k] |= other[k] ^ here[k]
-                for k in range(1, nz):
-                    differs[k] |= other[k - 1] ^ here[k]
-            py = origin[1] + h * j
-            for k in range(nz):
-                f = row + k
-                best_tri = tri_grid[f]
-                best = dist[f]
-                if differs[k] != 0 and best <= limit:
-                    pz = origin[2] + h * k
-                    best_sq = best * best
-                    n_seen = 0
-                    for r in range(n_rows):
-                        for kk in range(max(k - 1, 0), min(k + 2, nz)):
-                            cand = tri_grid[rows[r] + kk]
-                            if cand == best_tri:
-                                continue
-                            # each distinct triangle once: neighbours mostly share a few
-                            repeat = False
-                            for t in range(n_seen):
-                                if seen[t] == cand:
-                                    repeat = True
-                                    break
-                            if repeat:
-                                continue
-                            seen[n_seen] = cand
-                            n_seen += 1
-                            d = _triangle_distance_sq(px, py, pz, tris, cand)
-                            if d < best_sq:
-                                best_sq = d
-                                best_tri = cand
-                    best = np.sqrt(best_sq)
-                if best_tri != tri_grid[f]:
-                    changed_rows[i, j] = True
-                tri_out[out + k] = best_tri
-                dist_out[out + k] = best
+def _plane_row(which, below, here, above, start, nz):
+    """Row ``start:start + nz`` of plane ``which`` (-1 below, 0 here, 1 above)."""
+    if which < 0:
+        return below[start:start + nz]
+    if which > 0:
+        return above[start:start + nz]
+    return here[start:start + nz]
 
 
 @njit(cache=True)
+def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, active_rows, changed_rows,
+                  tri_out, dist_out):
+    """One Jacobi sweep's new values of plane ``i`` into ``tri_out`` and ``dist_out`` ((ny * nz,) each).
+
+    ``below``, ``here`` and ``above`` ((ny * nz,) int32) are the triangles of planes i - 1, i and i + 1 as
+    the previous sweep left them (any array where a plane is outside the grid); ``dist`` ((n,) float32, mm)
+    holds plane i's previous distances at their flat indices. A node takes a neighbour's triangle
+    (26-neighbourhood) when that one is closer. Nodes farther than ``limit`` (mm) keep theirs, and so do the
+    (i, j) rows not marked in ``active_rows`` ((nx, ny) bool: rows next to a change of the previous sweep,
+    where nothing else can change; their output rows are left unwritten). ``changed_rows[i, j]`` is set
+    where a node of the row took another triangle. Within a row, the nodes whose 26 neighbours all carry
+    their own triangle are found first, by whole-row comparisons (xor of triangle ids, which vectorises);
+    only the others compute distances, once per distinct neighbouring triangle.
+    """
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    px = origin[0] + h * i
+    differs = np.empty(nz, here.dtype)
+    seen = np.empty(27, here.dtype)
+    which = np.empty(9, np.int64)
+    starts = np.empty(9, np.int64)
+    for j in range(ny):
+        changed_rows[i, j] = False
+        if not active_rows[i, j]:
+            continue
+        n_rows = 0
+        for di in range(-1, 2):
+            if i + di < 0 or i + di >= nx:
+                continue
+            for dj in range(-1, 2):
+                if j + dj < 0 or j + dj >= ny:
+                    continue
+                which[n_rows] = di
+                starts[n_rows] = (j + dj) * nz
+                n_rows += 1
+        out = j * nz
+        row = i * ny * nz + out
+        differs[:] = 0
+        own = here[out:out + nz]
+        # differs[k] != 0 where some 26-neighbour of node k carries another triangle (own row included);
+        # three shifted whole-row passes, which vectorise, instead of 26 tests per node
+        for r in range(n_rows):
+            other = _plane_row(which[r], below, here, above, starts[r], nz)
+            for k in range(nz - 1):
+                differs[k] |= other[k + 1] ^ own[k]
+            for k in range(nz):
+                differs[k] |= other[k] ^ own[k]
+            for k in range(1, nz):
+                differs[k] |= other[k - 1] ^ own[k]
+        py = origin[1] + h * j
+        for k in range(nz):
+            best_tri = own[k]
+            best = dist[row + k]
+            if differs[k] != 0 and best <= limit:
+                pz = origin[2] + h * k
+                best_sq = best * best
+                n_seen = 0
+                for r in range(n_rows):
+                    other = _plane_row(which[r], below, here, above, starts[r], nz)
+                    for kk in range(max(k - 1, 0), min(k + 2, nz)):
+                        cand = other[kk]
+                        if cand == best_tri:
+                            continue
+                        # each distinct triangle once: neighbours mostly share a few
+                        repeat = False
+                        for t in range(n_seen):
+                            if seen[t] == cand:
+                                repeat = True
+                                break
+                        if repeat:
+                            continue
+                        seen[n_seen] = cand
+                        n_seen += 1
+                        d = _triangle_distance_sq(px, py, pz, tris, cand)
+                        if d < best_sq:
+                            best_sq = d
+                            best_tri = cand
+                best = np.sqrt(best_sq)
+            if best_tri != own[k]:
+                changed_rows[i, j] = True
+            tri_out[out + k] = best_tri
+            dist_out[out + k] = best
+
+
+@njit(cache=True, inline="always")
 def _commit_plane(tri_grid, dist, i, ny, nz, active_rows, tri_out, dist_out):
-    """Copy plane ``i``'s new values (its active rows) from the ring buffer into the grids."""
+    """Copy plane ``i``'s new values (its active rows) into the grids."""
     for j in range(ny):
         if not active_rows[i, j]:
             continue
@@ -607,12 +611,60 @@ def _commit_plane(tri_grid, dist, i, ny, nz, active_rows, tri_out, dist_out):
             dist[row + k] = dist_out[j * nz + k]
 
 
-def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows):
-    """One Jacobi sweep of ``_refine_plane`` over the grid, in place, holding two planes of new values.
+@njit(cache=True, parallel=True)
+def _refine_slabs(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows, bounds):
+    """``refine_sweep`` over the slabs of planes ``bounds[s]:bounds[s + 1]``, one slab per parallel task."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    plane = ny * nz
+    n_slabs = bounds.size - 1
+    # a slab's first plane reads the plane before it, which the previous slab may already have overwritten,
+    # and its last plane the one after it: both are copied before any slab starts
+    halo_below = np.empty((n_slabs, plane), tri_grid.dtype)
+    halo_above = np.empty((n_slabs, plane), tri_grid.dtype)
+    for s in range(n_slabs):
+        if bounds[s] > 0:
+            halo_below[s] = tri_grid[(bounds[s] - 1) * plane:bounds[s] * plane]
+        if bounds[s + 1] < nx:
+            halo_above[s] = tri_grid[bounds[s + 1] * plane:(bounds[s + 1] + 1) * plane]
+    for s in prange(n_slabs):
+        ring_tri = np.empty((2, plane), tri_grid.dtype)
+        ring_dist = np.empty((2, plane), dist.dtype)
+        first, end = bounds[s], bounds[s + 1]
+        for i in range(first, end):
+            here = tri_grid[i * plane:(i + 1) * plane]
+            below = halo_below[s] if i == first else tri_grid[(i - 1) * plane:i * plane]
+            above = halo_above[s] if i == end - 1 else tri_grid[(i + 1) * plane:(i + 2) * plane]
+            active = False
+            for j in range(ny):
+                active |= active_rows[i, j]
+            if active:
+                _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, active_rows,
+                              changed_rows, ring_tri[i % 2], ring_dist[i % 2])
+            else:
+                changed_rows[i, :] = False
+            # plane i - 1 is read by no later plane of this slab now: its new values go in
+            if i > first:
+                _commit_plane(tri_grid, dist, i - 1, ny, nz, active_rows, ring_tri[(i - 1) % 2],
+                              ring_dist[(i - 1) % 2])
+        if end > first:
+            _commit_plane(tri_grid, dist, end - 1, ny, nz, active_rows, ring_tri[(end - 1) % 2],
+                          ring_dist[(end - 1) % 2])
 
-    Every node reads the previous sweep's values: plane i's new values wait in a
-    ring of two planes until plane i + 1 has been computed from the old plane i,
-    then overwrite it. So the sweep needs two planes, not a second grid.
+
+SLABS_PER_THREAD = 4
+"""Slabs of planes per numba thread in a refine sweep, handed out one at a time: a thread that a busy
+machine slows down takes fewer of them."""
+
+
+def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows):
+    """One Jacobi sweep of ``_refine_plane`` over the grid, in place.
+
+    Every node reads the previous sweep's values. The planes are cut into slabs swept in parallel; within
+    a slab, plane i's new values wait in a ring of two planes until plane i + 1 has been computed from the
+    old plane i, then overwrite it, and the planes bordering the slab are read from copies taken before the
+    sweep. So the sweep needs two planes a slab, not a second grid, and one parallel region, not one a plane
+    (a region a plane waits on the slowest thread nx times, which on a shared machine costs more than the
+    work).
 
     Parameters
     ----------
@@ -631,16 +683,10 @@ def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, cha
     changed_rows : (nx, ny) bool
         Set to the rows where a node took another triangle.
     """
-    nx, ny, nz = (int(v) for v in shape)
-    ring_tri = np.empty((2, ny * nz), tri_grid.dtype)
-    ring_dist = np.empty((2, ny * nz), dist.dtype)
-    for i in range(nx):
-        if active_rows[i].any():
-            _refine_plane(tri_grid, dist, tris, origin, h, shape, limit, i, active_rows, changed_rows,
-                          ring_tri[i % 2], ring_dist[i % 2])
-        else:
-            changed_rows[i] = False
-        # plane i - 1 is read by no later plane now: its new values go in
-        if i > 0:
-            _commit_plane(tri_grid, dist, i - 1, ny, nz, active_rows, ring_tri[(i - 1) % 2], ring_dist[(i - 1) % 2])
-    _commit_plane(tri_grid, dist, nx - 1, ny, nz, active_rows, ring_tri[(nx - 1) % 2], ring_dist[(nx - 1) % 2])
+    import numba
+
+    nx = int(shape[0])
+    n_slabs = max(1, min(nx, SLABS_PER_THREAD * numba.get_num_threads()))
+    bounds = np.linspace(0, nx, n_slabs + 1).round().astype(np.int64)
+    with numba.parallel_chunksize(1):
+        _refine_slabs(tri_grid, dist, tris, origin, h, shape, float(limit), active_rows, changed_rows, bounds)
