@@ -12,7 +12,8 @@ the patch coupling (cells x patches), a step is
 
 C + K is symmetric positive definite. It is solved either by a factorisation
 (SuperLU, once per system: each step is one back-substitution; ``"direct"``) or
-by preconditioned conjugate gradients from the previous state (``"cg"``: the
+by preconditioned conjugate gradients started from the linear extrapolation of
+the last two states (``"cg"``: the
 diagonal as preconditioner; ``"amg"``: one V-cycle of pyamg's smoothed
 aggregation), stopped at the relative residual ``CG_TOLERANCE``: the factor of
 a 3D grid of a million cells does not fit in memory. ``solver="auto"``
