@@ -28,7 +28,9 @@ Figures per input and N:
 - slit: voxels of each mask, voxels set in both, voxels that differ, and the fraction of each mask's
   voxels within one voxel of the other's (the other mask dilated by a 3x3x3 cube), the smaller of the
   two;
-- the wall time of each run from outside and its peak resident memory (``os.wait4``'s ``ru_maxrss``).
+- the wall time of each run from outside, and its peak memory as its report gives it (``peak_memory_mb``;
+  ``os.wait4``'s ``ru_maxrss``, kept in the JSON as ``peak_rss_mb``, is no measure here: Linux carries the
+  forking parent's resident size into the child's, and this script holds the meshes it compared).
 
 Bounds (issue 17): raw within 0.25 voxel; final within 0.25 voxel + 2 max_error / voxel
 (``output.max_error`` of the report, the larger of the two runs'); volume within 0.1 % (raw and final);
@@ -211,6 +213,7 @@ def run_input(name: str, path: pathlib.Path, scale: float, n: int, trees: dict, 
             if run["returncode"] != 0:
                 entry["skipped"] = f"{tree} {mode} exited {run['returncode']}: {run['last_stderr']}"
                 return entry
+            run["report_peak_mb"] = json.loads(pathlib.Path(report).read_text()).get("peak_memory_mb")
             files[(tree, mode)] = {"mesh": mesh, "report": report, "fields": fields}
     entry.update(compare(entry, files))
     return entry
@@ -253,11 +256,20 @@ def summary_line(e: dict) -> str:
             f"{'PASS' if e['all_pass'] else 'FAIL ' + ','.join(k for k, v in e['pass'].items() if not v)}")
 
 
-def markdown_table(results: dict) -> str:
+def report_peak(run: dict, workdir: pathlib.Path, entry: dict, mode: str, tree: str) -> float:
+    """The run's own peak memory (the report's ``peak_memory_mb``), read back from its report if not recorded."""
+    if run.get("report_peak_mb") is not None:
+        return run["report_peak_mb"]
+    stem = entry["input"].replace(":", "_").replace(".", "_")
+    path = workdir / "runs" / f"{stem}_{entry['resolution']}_{mode}_{tree}.json"
+    return json.loads(path.read_text()).get("peak_memory_mb") or float("nan")
+
+
+def markdown_table(results: dict, workdir: pathlib.Path) -> str:
     """The docs table: one row per input and N."""
     head = ("| input | N | voxel (mm) | raw: Hausdorff (voxel), ΔV | final: Hausdorff / bound (voxel), ΔV "
             "| slit voxels dense / new, differing, within 1 voxel | wall s dense / new (raw + final) "
-            "| peak MB dense / new | verdict |")
+            "| peak MiB dense / new | verdict |")
     rows = [head, "|" + "---|" * 9]
     for e in sorted(results["entries"], key=lambda e: (e["resolution"], e["input"].startswith("fixture"),
                                                        e["input"])):
@@ -267,13 +279,14 @@ def markdown_table(results: dict) -> str:
             continue
         r, s = e["runs"], e["slit"]
         wall = [r[f"{t}_raw"]["wall_s"] + r[f"{t}_final"]["wall_s"] for t in ("dense", "new")]
-        peak = [max(r[f"{t}_raw"]["peak_rss_mb"], r[f"{t}_final"]["peak_rss_mb"]) for t in ("dense", "new")]
+        peak = [max(report_peak(r[f"{t}_{m}"], workdir, e, m, t) for m in ("raw", "final")) for t in ("dense", "new")]
         failed = [k for k, v in e["pass"].items() if not v]
         verdict = "pass" if not failed else "FAIL: " + ", ".join(failed)
         raw_same = " (same file)" if e.get("raw_identical_files") else ""
+        final_same = " (same file)" if e.get("final_identical_files") else ""
         rows.append(f"| {name} | {e['resolution']} | {e['voxel_mm']:.4g} | {e['raw_hausdorff_vox']:.3f}, "
                     f"{e['raw_volume_pct']:+.4f} %{raw_same} | {e['final_hausdorff_vox']:.3f} / "
-                    f"{e['final_bound_vox']:.3f}, {e['final_volume_pct']:+.4f} % | {s['dense_voxels']} / "
+                    f"{e['final_bound_vox']:.3f}, {e['final_volume_pct']:+.4f} %{final_same} | {s['dense_voxels']} / "
                     f"{s['new_voxels']}, {s.get('differ')}, {100 * s['within_one']:.2f} % | {wall[0]:.1f} / "
                     f"{wall[1]:.1f} | {peak[0]:.0f} / {peak[1]:.0f} | {verdict} |")
     return "\n".join(rows)
@@ -295,7 +308,7 @@ def main(argv=None) -> int:
     parser.add_argument("--table", action="store_true", help="print the markdown table of --json and stop")
     args = parser.parse_args(argv)
     if args.table:
-        print(markdown_table(json.loads(args.json.read_text())))
+        print(markdown_table(json.loads(args.json.read_text()), args.workdir.resolve()))
         return 0
     workdir = args.workdir.resolve()
     (workdir / "runs").mkdir(parents=True, exist_ok=True)
