@@ -654,6 +654,9 @@ def _refine_slabs(tri_grid, dist, tris, origin, h, shape, limit, active_rows, ch
 SLABS_PER_THREAD = 4
 """Slabs of planes per numba thread in a refine sweep, handed out one at a time: a thread that a busy
 machine slows down takes fewer of them."""
+MIN_SLAB_PLANES = 4
+"""Planes a slab has at least: each slab holds copies of two bordering planes, so this bounds the copies to
+half a plane (2 bytes) per node on a machine with many threads."""
 
 
 def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows):
@@ -686,7 +689,7 @@ def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, cha
     import numba
 
     nx = int(shape[0])
-    n_slabs = max(1, min(nx, SLABS_PER_THREAD * numba.get_num_threads()))
+    n_slabs = max(1, min(nx // MIN_SLAB_PLANES, SLABS_PER_THREAD * numba.get_num_threads()))
     bounds = np.linspace(0, nx, n_slabs + 1).round().astype(np.int64)
     with numba.parallel_chunksize(1):
         _refine_slabs(tri_grid, dist, tris, origin, h, shape, float(limit), active_rows, changed_rows, bounds)
