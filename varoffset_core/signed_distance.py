@@ -494,15 +494,16 @@ def _triangle_distance_sq(px, py, pz, tris, t):
 @njit(cache=True, parallel=True)
 def _distance_to_labels(tri_grid, tris, origin, h, shape, out):
     """Distance from every node to the triangle it is labelled with, into ``out`` ((n,) float32, mm)."""
-    n = tri_grid.shape[0]
-    ny = shape[1]
-    nz = shape[2]
-    for f in prange(n):
-        i = f // (ny * nz)
-        j = (f // nz) % ny
-        k = f % nz
-        out[f] = np.sqrt(_triangle_distance_sq(origin[0] + h * i, origin[1] + h * j, origin[2] + h * k,
-                                               tris, tri_grid[f]))
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    # loops over i, j, k rather than one over the flat index: three integer divisions a node cost about
+    # as much as the distance itself
+    for i in prange(nx):
+        px = origin[0] + h * i
+        for j in range(ny):
+            py = origin[1] + h * j
+            row = (i * ny + j) * nz
+            for k in range(nz):
+                out[row + k] = np.sqrt(_triangle_distance_sq(px, py, origin[2] + h * k, tris, tri_grid[row + k]))
 
 
 @njit(cache=True, inline="always")
