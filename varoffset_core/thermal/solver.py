@@ -255,14 +255,15 @@ class System:
         """The same system with linear conduction (the latent heat left out)."""
         return replace(self, latent=None, _reference=None)
 
-    def step(self, T: np.ndarray, Bu: np.ndarray | None = None, guess: np.ndarray | None = None) -> np.ndarray:
+    def step(self, T: np.ndarray, Bu: np.ndarray | None = None, before: np.ndarray | None = None) -> np.ndarray:
         """One implicit Euler step of an (n,) or (n, m) state under the forcing ``Bu`` (same shape, W/K·°C;
-        None for none). ``guess``: where conjugate gradients start (default T); the direct solver ignores it."""
+        None for none). ``before``: the state one step earlier, if any; conjugate gradients then start from
+        ``_extrapolated(T, before)`` (the factorisation and the latent-heat Newton steps need no start)."""
         if T.ndim == 2:
             return self.advance(T, Bu, 1)
         rhs = self.capacity * T if Bu is None else self.capacity * T + Bu
         if self.latent is None:
-            return self.linear.solve(rhs, T if guess is None else guess)
+            return self.linear.solve(rhs, None if self.linear.kind == "direct" else _extrapolated(T, before))
         return self._latent_step(T, rhs)
 
     def advance(self, T: np.ndarray, F: np.ndarray | None, steps: int) -> np.ndarray:
@@ -276,7 +277,7 @@ class System:
             with _one_blas_thread():
                 before = None
                 for _ in range(steps):
-                    T, before = self.step(T, F, _extrapolated(T, before)), T
+                    T, before = self.step(T, F, before), T
             return T
         if self.latent is not None or self.linear.kind != "direct":
             return np.column_stack([self.advance(T[:, j], None if F is None else F[:, j], steps)
@@ -508,7 +509,7 @@ def _forward(system: System, T0: np.ndarray, u: np.ndarray, n_tc: int, inner: sp
     history = None if lat is None else [_latent_record(lat, T)]
     before = None
     while n < max_steps:
-        T, before = system.step(T, Bu, _extrapolated(T, before)), T
+        T, before = system.step(T, Bu, before), T
         n += 1
         if history is not None:
             history.append(_latent_record(lat, T))
@@ -605,7 +606,8 @@ def _adjoint(system: System, steps_run: int, sources, initial: bool = False, lat
         s = sources(n)
         if s is not None:
             rhs = rhs + s
-        guess = _extrapolated(lam, before)
+        # the factorisation needs no start; conjugate gradients (here or in the Jacobian solve) do
+        guess = None if extra is None and system.linear.kind == "direct" else _extrapolated(lam, before)
         before = lam
         lam = system.linear.solve(rhs, guess) if extra is None else system._jacobian_solve(extra, rhs, guess)
         acc += lam
