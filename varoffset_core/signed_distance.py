@@ -27,7 +27,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import get_num_threads, njit, parallel_chunksize, prange
 
 from .bvh import closest_point_feature
 from .grid import VoxelGrid
@@ -687,10 +687,8 @@ def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, cha
     changed_rows : (nx, ny) bool
         Set to the rows where a node took another triangle.
     """
-    import numba
-
     nx = int(shape[0])
-    n_slabs = max(1, min(nx // MIN_SLAB_PLANES, SLABS_PER_THREAD * numba.get_num_threads()))
+    n_slabs = max(1, min(nx // MIN_SLAB_PLANES, SLABS_PER_THREAD * get_num_threads()))
     bounds = np.linspace(0, nx, n_slabs + 1).round().astype(np.int64)
-    with numba.parallel_chunksize(1):
+    with parallel_chunksize(1):
         _refine_slabs(tri_grid, dist, tris, origin, h, shape, float(limit), active_rows, changed_rows, bounds)
