@@ -29,8 +29,8 @@ Figures per input and N:
   voxels within one voxel of the other's (the other mask dilated by a 3x3x3 cube), the smaller of the
   two;
 - the wall time of each run from outside, and its peak memory as its report gives it (``peak_memory_mb``;
-  ``os.wait4``'s ``ru_maxrss``, kept in the JSON as ``peak_rss_mb``, is no measure here: Linux carries the
-  forking parent's resident size into the child's, and this script holds the meshes it compared).
+  the child's ``ru_maxrss`` is no measure here: Linux carries the forking parent's resident size into the
+  child's, and this script holds the meshes it compared).
 
 Bounds (issue 17): raw within 0.25 voxel; final within 0.25 voxel + 2 max_error / voxel
 (``output.max_error`` of the report, the larger of the two runs'); volume within 0.1 % (raw and final);
@@ -91,18 +91,14 @@ def fixture_inputs(workdir: pathlib.Path, new_tree: pathlib.Path) -> list[tuple[
 
 
 def run_core(tree: pathlib.Path, args: list[str], cwd: pathlib.Path, cache: pathlib.Path) -> dict:
-    """One cold ``python -m varoffset_core`` of ``tree``: return code, wall time, peak RSS, last stderr line."""
+    """One cold ``python -m varoffset_core`` of ``tree``: return code, wall time, last stderr line."""
     env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_CACHE_DIR=str(cache))
     start = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "varoffset_core"] + args, cwd=cwd, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    stderr = proc.stderr.read()
-    _, status, usage = os.wait4(proc.pid, 0)
+    proc = subprocess.run([sys.executable, "-m", "varoffset_core"] + args, cwd=cwd, env=env,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, errors="replace")
     wall = time.perf_counter() - start
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    lines = [ln for ln in stderr.decode(errors="replace").splitlines() if ln.strip()]
-    return {"returncode": proc.returncode, "wall_s": round(wall, 2), "peak_rss_mb": round(usage.ru_maxrss / 1024, 1),
-            "last_stderr": lines[-1] if lines else ""}
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    return {"returncode": proc.returncode, "wall_s": round(wall, 2), "last_stderr": lines[-1] if lines else ""}
 
 
 def imported_file(tree: pathlib.Path, cwd: pathlib.Path) -> str:
@@ -208,12 +204,11 @@ def run_input(name: str, path: pathlib.Path, scale: float, n: int, trees: dict, 
                 run = run_core(trees[tree]["path"], args, workdir, trees[tree]["cache"])
                 pathlib.Path(f"{base}.run.json").write_text(json.dumps(run))
             entry["runs"][f"{tree}_{mode}"] = run
-            print(f"  {name} N={n} {mode:5s} {tree:5s}: rc {run['returncode']}, {run['wall_s']:.1f} s, "
-                  f"{run['peak_rss_mb']:.0f} MB {'' if run['returncode'] == 0 else run['last_stderr']}", flush=True)
+            print(f"  {name} N={n} {mode:5s} {tree:5s}: rc {run['returncode']}, {run['wall_s']:.1f} s "
+                  f"{'' if run['returncode'] == 0 else run['last_stderr']}", flush=True)
             if run["returncode"] != 0:
                 entry["skipped"] = f"{tree} {mode} exited {run['returncode']}: {run['last_stderr']}"
                 return entry
-            run["report_peak_mb"] = json.loads(pathlib.Path(report).read_text()).get("peak_memory_mb")
             files[(tree, mode)] = {"mesh": mesh, "report": report, "fields": fields}
     entry.update(compare(entry, files))
     return entry
@@ -256,10 +251,8 @@ def summary_line(e: dict) -> str:
             f"{'PASS' if e['all_pass'] else 'FAIL ' + ','.join(k for k, v in e['pass'].items() if not v)}")
 
 
-def report_peak(run: dict, workdir: pathlib.Path, entry: dict, mode: str, tree: str) -> float:
-    """The run's own peak memory (the report's ``peak_memory_mb``), read back from its report if not recorded."""
-    if run.get("report_peak_mb") is not None:
-        return run["report_peak_mb"]
+def report_peak(workdir: pathlib.Path, entry: dict, mode: str, tree: str) -> float:
+    """The run's own peak memory: its report's ``peak_memory_mb`` (MiB)."""
     stem = entry["input"].replace(":", "_").replace(".", "_")
     path = workdir / "runs" / f"{stem}_{entry['resolution']}_{mode}_{tree}.json"
     return json.loads(path.read_text()).get("peak_memory_mb") or float("nan")
@@ -279,7 +272,7 @@ def markdown_table(results: dict, workdir: pathlib.Path) -> str:
             continue
         r, s = e["runs"], e["slit"]
         wall = [r[f"{t}_raw"]["wall_s"] + r[f"{t}_final"]["wall_s"] for t in ("dense", "new")]
-        peak = [max(report_peak(r[f"{t}_{m}"], workdir, e, m, t) for m in ("raw", "final")) for t in ("dense", "new")]
+        peak = [max(report_peak(workdir, e, m, t) for m in ("raw", "final")) for t in ("dense", "new")]
         failed = [k for k, v in e["pass"].items() if not v]
         verdict = "pass" if not failed else "FAIL: " + ", ".join(failed)
         raw_same = " (same file)" if e.get("raw_identical_files") else ""
