@@ -151,7 +151,7 @@ def load_input(path: str):
     -------
     ms : pymeshlab.MeshSet
         The part as its current (only) layer, labelled with the file name.
-    part : (trimesh.Trimesh, str) or None
+    part : (varoffset_core.mesh_files.LoadedMesh, str) or None
         ``load_part_file``'s mesh and units, for ``run_variable_offset(..., part=part)``.
 
     Raises

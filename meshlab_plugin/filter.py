@@ -115,14 +115,14 @@ def _check_part_is_the_layer(part_mesh, vertices, faces, source: str) -> None:
 
 def _compute_layers(vertices, faces, params, progress, source: str, part_file=None) -> _Layers:
     """Run the core's whole pipeline (its post-processing and checks included); return the layers' arrays."""
-    import trimesh
-
     from varoffset_core import pipeline
+    from varoffset_core.mesh_files import LoadedMesh
     from varoffset_core.mesh_input import prepare_part
 
     report(progress, "input", 0.0)
     if part_file is None:
-        part = prepare_part(trimesh.Trimesh(vertices, faces, process=False), scale=params.scale, source=source)
+        part = prepare_part(LoadedMesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64)),
+                            scale=params.scale, source=source)
     else:
         mesh, units = part_file
         _check_part_is_the_layer(mesh, vertices, faces, source)
@@ -131,15 +131,12 @@ def _compute_layers(vertices, faces, params, progress, source: str, part_file=No
     report(progress, "thickness_map", 0.0)
     thickness = result.thickness_at(vertices * params.scale)
     report(progress, "thickness_map", 1.0)
-    inner = None
-    if result.inner_mesh is not None:
-        inner = (result.inner_mesh.vertices, result.inner_mesh.faces)
     medial = None
     slit = np.argwhere(result.fields["medial_axis"])
     if len(slit):
         distance = result.fields["part_sdf"][tuple(slit.T)].astype(np.float64)
         medial = (result.grid.index_to_world(slit), distance)
-    return _Layers((result.mesh.vertices, result.mesh.faces), inner, medial, thickness, result.report)
+    return _Layers((result.vertices, result.faces), result.inner, medial, thickness, result.report)
 
 
 def _add_layers(ms, input_id: int, layers: _Layers, progress=None) -> VariableOffsetRun:
@@ -201,7 +198,7 @@ def run_variable_offset(ms, params=None, progress=None, source: str | None = Non
     source : str, optional
         The part's name in messages and in the report's ``input.source`` (the script gives its
         file); default: the layer's id and label.
-    part : (trimesh.Trimesh, str), optional
+    part : (varoffset_core.mesh_files.LoadedMesh, str), optional
         The current layer's mesh as ``varoffset_core.mesh_input.load_part_file`` read it from
         its file (mesh, units), to offset instead of the layer's coordinates: pymeshlab's STL
         reader rounds an ASCII STL's coordinates to float32 (the layer itself holds float64),

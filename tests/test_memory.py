@@ -134,10 +134,12 @@ def test_estimate_input_per_kind_of_input(tmp_path):
     assert memory.estimate_input(path, base=base).peak == first + memory.READ_FILE_BYTES_PER_TRIANGLE[".stl"] * t
     ply = tmp_path / "s.ply"
     mesh.export(ply)
-    assert memory.estimate_input(ply, base=base).peak == first + memory.READ_FILE_BYTES_PER_TRIANGLE[".ply"] * t
+    # a PLY is read through trimesh, which an STL does not import
+    with_trimesh = first + memory.TRIMESH_IMPORTS_BYTES
+    assert memory.estimate_input(ply, base=base).peak == with_trimesh + memory.READ_FILE_BYTES_PER_TRIANGLE[".ply"] * t
     obj = tmp_path / "s.obj"
     mesh.export(obj)
-    assert memory.estimate_input(obj, base=base).peak == first  # counted once read
+    assert memory.estimate_input(obj, base=base).peak == with_trimesh  # triangles counted once read
     live = memory.estimate_input(path)
     assert live.base >= memory.resident_bytes() - 64 * MIB
     assert live.counts["triangles"] == t
@@ -185,7 +187,7 @@ def test_estimate_run_per_triangle_terms_dominate_a_big_input_at_a_small_grid(bi
     assert memory.STAGE_COSTS["signed_distance"].triangle * t > 0.9 * (est.peak - est.base)
     reading = memory.estimate_input(path, base=memory.BASELINE_BYTES)
     assert reading.counts["triangles"] == t
-    assert reading.peak > est.peak > 0.32 * GIB  # the 0.32 GiB limit cannot hold such an input
+    assert min(reading.peak, est.peak) > 0.32 * GIB  # the 0.32 GiB limit cannot hold such an input
 
 
 # --- the check -------------------------------------------------------------------------------------------------

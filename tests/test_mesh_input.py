@@ -65,7 +65,7 @@ def test_3mf_is_read_and_offset(tmp_path):
 
     path = _three_mf(tmp_path / "plate.3mf", trimesh.creation.box((20, 16, 4)))
     mesh, units = load_part_file(path)
-    assert units == FILE_UNITS_PREFIX + "3MF: millimeter)" and np.allclose(mesh.extents, (20, 16, 4))
+    assert units == FILE_UNITS_PREFIX + "3MF: millimeter)" and np.allclose(np.ptp(mesh.vertices, axis=0), (20, 16, 4))
     result = compute_offset(path, OffsetParams(resolution=32, radius_map="constant:3", medial_axis=False))
     assert result.mesh.is_watertight and result.report["input"]["units"] == units
     assert np.allclose(np.ptp(result.mesh.vertices, axis=0), (26, 22, 10), atol=2 * result.grid.voxel_size)
@@ -75,7 +75,7 @@ def test_3mf_in_inches_comes_out_25_4_times_larger(tmp_path):
     path = _three_mf(tmp_path / "inch.3mf", trimesh.creation.box((2, 1, 0.5)), unit="inch")
     mesh, units = load_part_file(path)
     assert units == FILE_UNITS_PREFIX + "3MF: inch)"
-    assert np.allclose(mesh.extents, (50.8, 25.4, 12.7))
+    assert np.allclose(np.ptp(mesh.vertices, axis=0), (50.8, 25.4, 12.7))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         part = prepare_part(mesh, units=units)
@@ -216,8 +216,8 @@ def test_a_step_face_left_untriangulated_is_meshed_again(tmp_path, monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         mesh, units = load_part_file(path)
-    assert calls["n"] == 1 and mesh.is_watertight and mesh.metadata["varoffset_notes"] == []
-    assert np.isclose(mesh.volume, reference.volume)
+    assert calls["n"] == 1 and mesh.to_trimesh().is_watertight and mesh.notes == []
+    assert np.isclose(mesh.to_trimesh().volume, reference.to_trimesh().volume)
 
 
 def test_a_small_step_face_never_triangulated_is_left_out_with_a_warning_and_a_note(tmp_path, monkeypatch):

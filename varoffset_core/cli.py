@@ -47,10 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def write_outputs(args, result) -> None:
     """Write the offset mesh and whichever of the inner offset, report and fields were asked, all or none."""
+    from .mesh_files import write_mesh
+
     with OutputSet() as outputs:
-        result.mesh.export(outputs.path(args.output))
-        if args.inner_output and result.inner_mesh is not None:
-            result.inner_mesh.export(outputs.path(args.inner_output))
+        write_mesh(outputs.path(args.output), result.vertices, result.faces)
+        if args.inner_output and result.inner is not None:
+            write_mesh(outputs.path(args.inner_output), *result.inner)
         if args.report:
             with outputs.open(args.report, "w") as fh:
                 json.dump(result.report, fh, indent=2)

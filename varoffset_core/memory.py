@@ -21,11 +21,11 @@ arrays before the next allocates; each stage costs
 with a table of sizes in bytes per count (``STAGE_COSTS``, what the earlier
 stages keep included):
 
-* ``base``: the interpreter, numpy, numba, scipy, trimesh, Embree and the
-  kernels; measured in the running process (its resident memory now, plus what
+* ``base``: the interpreter, numpy, numba, scipy, Embree, the kernels, and
+  trimesh for inputs other than STL; measured in the running process (its resident memory now, plus what
   the run has yet to import, load and, for kernels with no cache, compile);
 * ``T``, the input triangles: reading a file and preparing the part peaks at
-  ``READ_FILE_BYTES_PER_TRIANGLE`` (600–770 B); the prepared part is kept (about 230 B per
+  ``READ_FILE_BYTES_PER_TRIANGLE`` (550–770 B); the prepared part is kept (about 230 B per
   triangle), the signed distance adds its pseudonormals and triangle lists,
   the shape diameter Embree's scene and BVH;
 * ``V``, the grid nodes: each stage's grids and those kept;
@@ -63,17 +63,22 @@ AVAILABLE_SHARE = 0.8
 LIMIT_TOLERANCE = 1.1
 """A run accepted under a limit ``G`` peaks at no more than this times ``G`` (the estimate's calibrated error)."""
 
-# Base: a fresh `python -m varoffset_core` process (interpreter, numpy, numba, scipy, trimesh, embreex, kernels).
-BASELINE_BYTES = 290 * MIB
-IMPORTS_BYTES = 60 * MIB
-"""trimesh and the rest the input stage imports, when not imported yet."""
+# Base: a fresh `python -m varoffset_core` process reading an STL (interpreter, numpy, numba, scipy, embreex, kernels).
+BASELINE_BYTES = 255 * MIB
+SCIPY_IMPORTS_BYTES = 25 * MIB
+"""scipy.sparse and scipy.spatial, which preparing the part and this estimate import, when not imported yet."""
+TRIMESH_IMPORTS_BYTES = 35 * MIB
+"""trimesh, which reading any format but STL imports, when not imported yet."""
+TRIMESH_FREE_SUFFIXES = (".stl",)
+"""Files read without trimesh (``mesh_files.read_stl``)."""
 KERNELS_BYTES = 48 * MIB
 """The project's numba kernels loaded from the cache (pro rata for those not loaded yet), after the input stage."""
 COMPILE_BYTES = 360 * MIB
 """Compiling the kernels when their cache is missing (pro rata for the uncached ones)."""
 
-READ_FILE_BYTES_PER_TRIANGLE = {".stl": 660, ".ply": 600, ".off": 770, ".obj": 600}
-"""Peak of reading a mesh file and preparing the part, per triangle of the file, by format (trimesh's readers)."""
+READ_FILE_BYTES_PER_TRIANGLE = {".stl": 550, ".ply": 600, ".off": 770, ".obj": 600}
+"""Peak of reading a mesh file and preparing the part, per triangle of the file, by format (STL ours, the rest
+trimesh's readers)."""
 READ_OTHER_BYTES_PER_TRIANGLE = 770
 """The same for other formats (3MF, STEP: their triangles are known only once read)."""
 PREPARE_MESH_BYTES_PER_TRIANGLE = 500
@@ -338,8 +343,13 @@ def _kernel_shares():
     return len(pending) / len(kernels), uncached / len(kernels)
 
 
-def process_base_bytes() -> tuple:
+def process_base_bytes(needs_trimesh: bool = False) -> tuple:
     """What this process holds now plus what the run has yet to import, load and compile.
+
+    Parameters
+    ----------
+    needs_trimesh : bool
+        The input is read through trimesh (``needs_trimesh``).
 
     Returns
     -------
@@ -349,7 +359,9 @@ def process_base_bytes() -> tuple:
         Bytes of it that only come after the input stage (loading and compiling kernels).
     """
     pending, uncached = _kernel_shares()
-    to_import = IMPORTS_BYTES if "trimesh" not in sys.modules else 0
+    to_import = SCIPY_IMPORTS_BYTES if "scipy.spatial" not in sys.modules else 0
+    if needs_trimesh and "trimesh" not in sys.modules:
+        to_import += TRIMESH_IMPORTS_BYTES
     later = int(pending * KERNELS_BYTES + uncached * COMPILE_BYTES)
     return int(resident_bytes() + to_import + later), later
 
@@ -516,6 +528,12 @@ def predicted_faces(vertices, radius: float, voxel_size: float) -> float:
 
 # --- the estimates -----------------------------------------------------------------------------------------
 
+def needs_trimesh(mesh_or_path) -> bool:
+    """Whether reading the input imports trimesh: a file in any format but STL."""
+    return (isinstance(mesh_or_path, (str, os.PathLike))
+            and os.path.splitext(os.fspath(mesh_or_path))[1].lower() not in TRIMESH_FREE_SUFFIXES)
+
+
 def estimate_input(mesh_or_path, base: int | None = None) -> MemoryEstimate:
     """Peak of reading and preparing the input, before it is read.
 
@@ -527,15 +545,20 @@ def estimate_input(mesh_or_path, base: int | None = None) -> MemoryEstimate:
         prepared already.
     base : int, optional
         Bytes of the interpreter, libraries and kernels, for a process other than
-        this one (``BASELINE_BYTES``: a fresh command line); default this
-        process's (``process_base_bytes``).
+        this one (``BASELINE_BYTES``: a fresh command line reading an STL, to which
+        ``TRIMESH_IMPORTS_BYTES`` is added for other files); default this process's
+        (``process_base_bytes``).
 
     Returns
     -------
     MemoryEstimate
         One stage, ``input``, and the ``base`` of the later stages.
     """
-    base, later = process_base_bytes() if base is None else (int(base), KERNELS_BYTES)
+    uses_trimesh = needs_trimesh(mesh_or_path)
+    if base is None:
+        base, later = process_base_bytes(uses_trimesh)
+    else:
+        base, later = int(base) + (TRIMESH_IMPORTS_BYTES if uses_trimesh else 0), KERNELS_BYTES
     faces = getattr(mesh_or_path, "faces", None)
     if isinstance(mesh_or_path, (str, os.PathLike)):
         suffix = os.path.splitext(os.fspath(mesh_or_path))[1].lower()

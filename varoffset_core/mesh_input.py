@@ -20,6 +20,7 @@ import numpy as np
 from .bvh import corner_bounds, triangle_centroids
 from .errors import AdviceWarning, InputError, ParameterError
 from .mesh_edges import edge_table
+from .mesh_files import LoadedMesh, StlFormatError, face_normals, nondegenerate_faces, read_stl
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".3mf")
 STEP_SUFFIXES = (".step", ".stp")
@@ -72,7 +73,7 @@ class PartMesh:
         Counter-clockwise seen from outside, every body oriented outward.
     face_normals : (m, 3) float64
         Unit outward normals.
-    body_of_face : (m,) int64
+    body_of_face : (m,) int32
         Connected body (by shared edges) of each face.
     body_bounds : list of (2, 3) float64, mm
         Bounding box of each body.
@@ -123,19 +124,19 @@ class PartMesh:
 
 
 def load_part_file(path) -> tuple:
-    """Read a part file into a ``trimesh.Trimesh`` in millimetres.
+    """Read a part file into arrays in millimetres.
 
     Parameters
     ----------
     path : str or os.PathLike
-        STL, OBJ, PLY, OFF, 3MF (through trimesh; needs lxml and networkx) or
+        STL (read here), OBJ, PLY, OFF, 3MF (through trimesh; 3MF needs lxml and networkx) or
         STEP (through build123d).
 
     Returns
     -------
-    mesh : trimesh.Trimesh
-        What reading changed or left out is in ``mesh.metadata["varoffset_notes"]``
-        (a list of str, which ``prepare_part`` keeps as ``PartMesh.notes``).
+    mesh : LoadedMesh
+        Vertices as the file gives them (an STL: one per corner); what reading changed or left
+        out is in ``mesh.notes`` (which ``prepare_part`` keeps as ``PartMesh.notes``).
     units : str
         E.g. ``"mm (from 3MF: inch)"`` or ``"mm (assumed)"``.
 
@@ -165,6 +166,8 @@ def load_part_file(path) -> tuple:
     if suffix not in MESH_SUFFIXES:
         raise InputError(f"input {path!r} has an unknown extension {suffix or '(none)'!r} — use one of "
                          + ", ".join(MESH_SUFFIXES + STEP_SUFFIXES))
+    if suffix == ".stl":
+        return _load_stl(path), "mm (assumed)"
     if suffix == ".3mf":
         for module in ("lxml.etree", "networkx"):
             _require(module, "3MF")
@@ -196,9 +199,24 @@ def load_part_file(path) -> tuple:
         mesh = loaded
     if not isinstance(mesh, trimesh.Trimesh) or len(getattr(mesh, "faces", [])) == 0:
         raise InputError(f"{path!r} holds no triangles (a point cloud or empty mesh?) — give a surface mesh")
-    if factor != 1.0:
-        mesh = trimesh.Trimesh(mesh.vertices * factor, mesh.faces, process=False)
-    return mesh, units
+    return LoadedMesh(np.asarray(mesh.vertices, np.float64) * factor, np.asarray(mesh.faces, np.int64)), units
+
+
+def _load_stl(path: str) -> LoadedMesh:
+    """An STL file's triangles (``mesh_files.read_stl``), or the InputError that says why there are none."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        raise InputError(f"cannot open input {path!r} ({exc.strerror or exc}) — check the path and its "
+                         "permissions") from None
+    try:
+        vertices, faces = read_stl(data)
+    except StlFormatError as exc:
+        raise InputError(f"cannot read {path!r} as STL ({exc}) — check that the file is a valid mesh") from None
+    if len(faces) == 0:
+        raise InputError(f"{path!r} holds no triangles (a point cloud or empty mesh?) — give a surface mesh")
+    return LoadedMesh(vertices, faces)
 
 
 def _file_kind(mode: int) -> str:
@@ -372,12 +390,12 @@ def _load_step(path):
         warnings.warn(f"{path}: {note} — check the offset near small faces of the part", UntriangulatedFaceWarning,
                       stacklevel=3)
         notes.append(note)
-    mesh.metadata["varoffset_notes"] = notes
-    return mesh, f"{FILE_UNITS_PREFIX}STEP)"
+    return (LoadedMesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64), notes),
+            f"{FILE_UNITS_PREFIX}STEP)")
 
 
 def mesh_from_arrays(vertices, faces):
-    """Check a ``(vertices, faces)`` pair given to the API and make a ``trimesh.Trimesh`` of it.
+    """Check a ``(vertices, faces)`` pair given to the API and make a ``LoadedMesh`` of it.
 
     Parameters
     ----------
@@ -389,7 +407,7 @@ def mesh_from_arrays(vertices, faces):
 
     Returns
     -------
-    trimesh.Trimesh
+    LoadedMesh
 
     Raises
     ------
@@ -405,8 +423,6 @@ def mesh_from_arrays(vertices, faces):
     ...
     varoffset_core.errors.InputError: vertices must be an (n, 3) array of coordinates in mm, got shape (3, 2) — ...
     """
-    import trimesh
-
     v = _as_array(vertices, "vertices")
     f = _as_array(faces, "faces")
     if v.dtype.kind not in "iuf":
@@ -430,7 +446,7 @@ def mesh_from_arrays(vertices, faces):
     if bad.any():
         raise InputError(f"vertices has {int(bad.sum())} vertex(es) used by faces with NaN or infinite "
                          "coordinates — give finite coordinates in mm", parameter="vertices")
-    return trimesh.Trimesh(v, f, process=False, validate=False)
+    return LoadedMesh(v, f)
 
 
 def _as_array(value, name: str) -> np.ndarray:
@@ -452,8 +468,9 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
-        Vertices in mm before ``scale``.
+    mesh : LoadedMesh or trimesh.Trimesh
+        Anything with ``vertices`` ((n, 3), mm before ``scale``) and ``faces`` ((m, 3) indices);
+        a ``LoadedMesh``'s ``notes`` are kept.
     scale : float
         Multiplies the coordinates.
     units : str
@@ -482,7 +499,8 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     >>> part.n_bodies, part.watertight
     (1, True)
     """
-    import trimesh
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
 
     from .params import RANGES
 
@@ -504,21 +522,21 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
                          "repair or re-export the mesh")
     _check_size(vertices[used_vertices(faces, len(vertices))], scale, name)
     vertices, faces = merge_coincident_vertices(float32_coordinates(vertices * scale), faces)
-    clean = trimesh.Trimesh(vertices, faces, process=False, validate=False)
-    keep = clean.nondegenerate_faces(height=1e-12 * max(float(np.ptp(clean.vertices, axis=0).max()), 1e-300))
-    if not keep.all():
-        clean.update_faces(keep)
-        clean.remove_unreferenced_vertices()
-    if len(clean.faces) == 0:
+    keep = nondegenerate_faces(vertices[faces], height=1e-12 * max(float(np.ptp(vertices, axis=0).max()), 1e-300))
+    if not keep.any():
         raise InputError(f"{name} has only degenerate (zero-area) triangles — give a surface mesh")
-    faces = np.asarray(clean.faces, dtype=np.int64)
-    vertices = np.asarray(clean.vertices, dtype=np.float64)
+    if not keep.all():
+        faces = faces[keep]
+        kept = used_vertices(faces, len(vertices))
+        vertices = vertices[kept]
+        faces = (np.cumsum(kept) - 1)[faces]
 
     edges = edge_table(faces, len(vertices))
-    body_of_face = trimesh.graph.connected_component_labels(_face_pairs(edges), node_count=len(faces))
-    n_bodies = int(body_of_face.max()) + 1
+    pairs = _face_pairs(edges)
+    n_bodies, body_of_face = connected_components(
+        coo_matrix((np.ones(len(pairs), bool), (pairs[:, 0], pairs[:, 1])), shape=(len(faces),) * 2), directed=False)
     faces, flipped = _orient_bodies(vertices, faces, body_of_face, n_bodies, edges)
-    normals = np.asarray(trimesh.Trimesh(vertices, faces, process=False).face_normals, dtype=np.float64)
+    normals = face_normals(vertices[faces])
     boundary = int((edges.uses == 1).sum())
     face_lower, face_upper = corner_bounds(vertices[faces])
     by_body = np.argsort(body_of_face, kind="stable")
@@ -530,7 +548,7 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     warning = unit_warning(extents)
     if warning:
         warnings.warn(PartScaleWarning(f"{name} {warning}", mentions=("scale",)), stacklevel=2)
-    notes = list((getattr(mesh, "metadata", None) or {}).get("varoffset_notes", []))
+    notes = list(getattr(mesh, "notes", []))
     return PartMesh(vertices=vertices, faces=faces, face_normals=normals, body_of_face=body_of_face,
                     body_bounds=bounds, watertight=bool((edges.uses == 2).all()), boundary_edges=boundary,
                     units=units, flipped_bodies=flipped, source=source, notes=notes)
@@ -701,11 +719,11 @@ def _orient_bodies(vertices, faces, body_of_face, n_bodies, edges):
 
     ``edges`` is the edge table of ``faces``; flipping faces keeps their
     undirected edges, so it stays valid for the result."""
-    import trimesh
-
     faces = faces.copy()
     same_direction = (edges.uses == 2) & (edges.forward_uses != 1)
     inconsistent_bodies = np.unique(body_of_face[same_direction[edges.edge_of_corner].any(axis=1)])
+    if inconsistent_bodies.size:
+        import trimesh  # only for a body wound inconsistently, which is rare
     for b in inconsistent_bodies:
         sel = np.flatnonzero(body_of_face == b)
         sub = trimesh.Trimesh(vertices, faces[sel], process=False)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 import os
 import time
 import warnings
@@ -16,6 +17,7 @@ from .inner_offset import inner_offset_surface
 from .isosurface import cut_offset_field, marching_cubes_mesh
 from .medial_axis import outer_medial_axis
 from .memory import check_memory, estimate_input, estimate_run, peak_memory_mb, release_free_memory
+from .mesh_files import LoadedMesh
 from .mesh_input import PartMesh, load_part_file, mesh_from_arrays, prepare_part, used_vertices
 from .offset_field import sphere_union_field
 from .params import MAX_ERROR_VOXELS, OffsetParams
@@ -49,10 +51,15 @@ class OffsetResult:
 
     Attributes
     ----------
-    mesh : trimesh.Trimesh
-        The offset solid, millimetres, outward.
-    inner_mesh : trimesh.Trimesh or None
+    vertices : (n, 3) float64, mm
+    faces : (m, 3) int64
+        The offset solid, counter-clockwise seen from outside.
+    inner : (vertices, faces) or None
         The inner offset, when ``inner_offset`` was given.
+    mesh : trimesh.Trimesh
+        The offset solid as a trimesh (made on first access).
+    inner_mesh : trimesh.Trimesh or None
+        The inner offset as a trimesh (made on first access).
     fields : dict
         ``origin``, ``voxel_size``, ``part_sdf``, ``medial_axis``, ``offset_field``,
         ``samples``, ``normals``, ``thickness``, ``radius`` (see the README). A
@@ -65,8 +72,9 @@ class OffsetResult:
     part : PartMesh
     """
 
-    mesh: object
-    inner_mesh: object
+    vertices: np.ndarray
+    faces: np.ndarray
+    inner: tuple
     report: dict
     grid: VoxelGrid
     part: PartMesh
@@ -76,6 +84,16 @@ class OffsetResult:
     _radius: np.ndarray = field(repr=False, default=None)
     _rays: int = field(repr=False, default=25)
     _constant_radius: float = field(repr=False, default=None)
+
+    @cached_property
+    def mesh(self):
+        """The offset solid as a ``trimesh.Trimesh`` (no processing)."""
+        return LoadedMesh(self.vertices, self.faces).to_trimesh()
+
+    @cached_property
+    def inner_mesh(self):
+        """The inner offset as a ``trimesh.Trimesh``, or None without ``inner_offset``."""
+        return LoadedMesh(*self.inner).to_trimesh() if self.inner is not None else None
 
     @property
     def fields(self) -> dict:
@@ -179,14 +197,16 @@ def _as_params(params) -> OffsetParams:
 
 def _as_part(mesh_or_path, params: OffsetParams):
     """Load and prepare the input as a PartMesh."""
-    import trimesh
+    import sys
 
+    # a Trimesh exists only once trimesh is imported, so a run from a file never imports it here
+    trimesh = sys.modules.get("trimesh")
     if isinstance(mesh_or_path, PartMesh):
         return mesh_or_path
     if isinstance(mesh_or_path, (str, os.PathLike)):
         mesh, units = load_part_file(mesh_or_path)
         source = os.fspath(mesh_or_path)
-    elif isinstance(mesh_or_path, trimesh.Trimesh):
+    elif trimesh is not None and isinstance(mesh_or_path, trimesh.Trimesh):
         mesh, units, source = mesh_or_path, "mm (assumed)", "the input mesh"
     elif isinstance(mesh_or_path, tuple) and len(mesh_or_path) == 2:
         mesh = mesh_from_arrays(*mesh_or_path)
@@ -361,13 +381,9 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
         vertices, faces = post.vertices, post.faces
     lap("postprocess")
 
-    import trimesh
-
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
-    result = OffsetResult(mesh=mesh, inner_mesh=None, report={}, grid=grid, part=part,
+    result = OffsetResult(vertices=vertices, faces=faces, inner=None, report={}, grid=grid, part=part,
                           _samples=samples, _thickness=thickness, _radius=radius, _rays=params.rays,
                           _constant_radius=radius_map.largest if radius_map.constant else None)
-    inner_mesh = None
     if params.inner_offset is not None:
         report(progress, "inner_offset", 0.0)
         thinnest = float(np.percentile(result._thickness, 25)) if result._thickness is not None else None
@@ -375,16 +391,15 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
                                             max_voxels=max(INNER_VOXEL_SHARE * grid.num_voxels, INNER_MIN_VOXELS),
                                             target_faces=params.target_faces, max_error=0.5 * max_error,
                                             thinnest_wall=thinnest)
-        inner_mesh = trimesh.Trimesh(iv, iface, process=False)
+        result.inner = (iv, iface)
         report(progress, "inner_offset", 1.0)
         lap("inner_offset")
-    result.inner_mesh = inner_mesh
     timings["total"] = round(time.perf_counter() - started, 4)
 
     result._fields.update({"origin": grid.origin_array, "voxel_size": h, **grids})
     medial_counts = {"enabled": medial_enabled, "voxels": slit_voxels, "candidate_voxels": candidates}
     result.report = _report(part, grid, params, radius_map, min_distance, medial_counts, cut, samples, thickness,
-                            radius, unresolved, timings, mesh, post, max_error, inner_mesh)
+                            radius, unresolved, timings, (vertices, faces), post, max_error, result.inner)
     return result
 
 
@@ -396,10 +411,12 @@ def _stats(values):
 
 
 def _report(part, grid, params, radius_map, min_distance, medial_counts, cut, samples, thickness, radius,
-            unresolved, timings, mesh, post, max_error, inner_mesh):
+            unresolved, timings, mesh, post, max_error, inner):
+    """The run's report (README); ``mesh`` and ``inner`` are (vertices, faces) pairs, ``inner`` may be None."""
     from .mesh_checks import shell_report
 
-    shells = shell_report(mesh.vertices, mesh.faces)
+    vertices, faces = mesh
+    shells = shell_report(vertices, faces)
     out = {
         "input": {"source": part.source, "triangles": int(len(part.faces)), "watertight": part.watertight,
                   "bodies": part.n_bodies, "boundary_edges": part.boundary_edges,
@@ -417,7 +434,7 @@ def _report(part, grid, params, radius_map, min_distance, medial_counts, cut, sa
                                                                              float(radius_map.largest))),
                    "map": radius_map.spec},
         "timings_s": timings,
-        "output": {"triangles": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
+        "output": {"triangles": int(len(faces)), "vertices": int(len(vertices)),
                    "watertight": bool(shells.closed), "volume": float(shells.volumes.sum()),
                    "shells": int(shells.shells), "genus": [int(g) for g in shells.genus],
                    "severed_pieces": post.severed_pieces if post else 0,
@@ -426,8 +443,8 @@ def _report(part, grid, params, radius_map, min_distance, medial_counts, cut, sa
                    "part_inside_fraction": post.inside_fraction if post else None,
                    "self_intersections": post.self_intersections if post else None,
                    "notes": post.notes if post else []},
-        "inner": ({"triangles": int(len(inner_mesh.faces)), "depth": float(params.inner_offset)}
-                  if inner_mesh is not None else None),
+        "inner": ({"triangles": int(len(inner[1])), "depth": float(params.inner_offset)}
+                  if inner is not None else None),
         "params": params.as_dict(),
     }
     out["peak_memory_mb"] = round(peak_memory_mb(), 1)

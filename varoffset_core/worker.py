@@ -195,21 +195,22 @@ def _write_output(job: dict, result) -> None:
     import numpy as np
 
     from .atomic_outputs import OutputSet
+    from .mesh_files import write_mesh
 
     output = job["output"]
     with OutputSet() as outputs:
         if os.path.splitext(output)[1].lower() == NPZ_SUFFIX:
-            arrays = {"vertices": np.asarray(result.mesh.vertices, dtype=np.float64),
-                      "faces": np.asarray(result.mesh.faces, dtype=np.int64)}
-            if result.inner_mesh is not None:
-                arrays["inner_vertices"] = np.asarray(result.inner_mesh.vertices, dtype=np.float64)
-                arrays["inner_faces"] = np.asarray(result.inner_mesh.faces, dtype=np.int64)
+            arrays = {"vertices": np.asarray(result.vertices, dtype=np.float64),
+                      "faces": np.asarray(result.faces, dtype=np.int64)}
+            if result.inner is not None:
+                arrays["inner_vertices"] = np.asarray(result.inner[0], dtype=np.float64)
+                arrays["inner_faces"] = np.asarray(result.inner[1], dtype=np.int64)
             with outputs.open(output, "wb") as fh:
                 np.savez(fh, **arrays)
         else:
-            result.mesh.export(outputs.path(output))
-            if job.get("inner_output") and result.inner_mesh is not None:
-                result.inner_mesh.export(outputs.path(job["inner_output"]))
+            write_mesh(outputs.path(output), result.vertices, result.faces)
+            if job.get("inner_output") and result.inner is not None:
+                write_mesh(outputs.path(job["inner_output"]), *result.inner)
         if job.get("report"):
             with outputs.open(job["report"], "w", encoding="utf-8") as fh:
                 json.dump(result.report, fh, indent=1)
