@@ -71,8 +71,8 @@ SPLIT_FACES = 200_000
 # The low TRIES_BITS bits of the tag count the times the collapse was refused and requeued (0 to MAX_TRIES);
 # the rest is the sum of the ends' versions when the entry was pushed. A collapse bumps the version of both
 # its ends and versions only grow, so an entry whose sum no longer matches is stale (an end moved or died):
-# the queue is never searched or updated in place, stale entries are skipped when popped. Two words per
-# entry keep the queue in one (4, capacity) array (see ``_new_queue``).
+# the queue is never searched or updated in place, stale entries are skipped when popped. Those two words
+# and a link per entry keep the queue in one (3, capacity) array (see ``_new_queue``).
 VERTEX_BITS = 32
 VERTEX_MASK = (1 << VERTEX_BITS) - 1
 TRIES_BITS = 2
@@ -192,16 +192,17 @@ def _entry_current(k, t, vertex_alive, version):
     return vertex_alive[lo] and vertex_alive[hi] and (t >> TRIES_BITS) == version[lo] + version[hi]
 
 
-KEY, TAG, NEXT, FREE = 0, 1, 2, 3
+KEY, TAG, NEXT = 0, 1, 2
+FREE = NEXT  # an entry is in a bucket's list or in the free list, never in both, so one link serves both
 USED, FREE_TOP, LOWEST, QUEUED = N_BUCKETS, N_BUCKETS + 1, N_BUCKETS + 2, N_BUCKETS + 3
 
 
 @njit(cache=True)
 def _new_queue(capacity):
-    """An empty bucket queue: ``queue`` (4, capacity) int64 and ``head`` (N_BUCKETS + 4,) int64.
+    """An empty bucket queue: ``queue`` (3, capacity) int64 and ``head`` (N_BUCKETS + 4,) int64.
 
-    ``queue`` holds per entry its edge key, tag, next entry in its bucket and
-    next free entry (rows KEY, TAG, NEXT, FREE); ``head`` the first entry of
+    ``queue`` holds per entry its edge key, its tag and the next entry of its
+    bucket or, once popped, of the free list (rows KEY, TAG, NEXT = FREE); ``head`` the first entry of
     every bucket, then the entries used, the top of the free list, the lowest
     non-empty bucket and the entries queued (at USED, FREE_TOP, LOWEST,
     QUEUED). Two arrays instead of six, because numba counts references to
@@ -209,7 +210,7 @@ def _new_queue(capacity):
     """
     head = -np.ones(N_BUCKETS + 4, np.int64)
     head[USED], head[FREE_TOP], head[LOWEST], head[QUEUED] = 0, -1, N_BUCKETS, 0
-    return np.empty((4, capacity), np.int64), head
+    return np.empty((3, capacity), np.int64), head
 
 
 @njit(cache=True)
