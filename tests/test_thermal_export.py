@@ -291,7 +291,10 @@ def test_cli_polymer_presets_latent_heat_and_mold_open_time(tmp_path, capsys):
     assert json.loads(report.read_text())["materials"]["polymer"]["rho"] == 1050.0
     capsys.readouterr()
     for extra, flag in ((["--polymer-material", "abs", "--latent-heat"], "--latent-heat"),
-                        (["--latent-heat", "--initial", "production"], "--latent-heat")):
+                        (["--latent-heat", "--initial", "production"], "--latent-heat"),
+                        (["--latent-heat-value", "-5"], "--latent-heat-value must be a number >= 0 J/g, got -5"),
+                        (["--latent-heat-value", "nan"], "--latent-heat-value"),
+                        (["--solidification-range", "130", "100"], "--solidification-range must be LOW HIGH")):
         with pytest.raises(SystemExit) as exc:
             thermal_main(files + extra)
         assert exc.value.code == 2

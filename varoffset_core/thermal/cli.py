@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -111,6 +112,16 @@ def main(argv=None) -> int:
             die(f"{what} {path!r} does not exist — check the path")
     if (args.isosurface is None) != (args.isosurface_output is None):
         die("--isosurface and --isosurface-output go together — give both or neither")
+    # checked here so that the error names these options, not --polymer whose material they change
+    if args.latent_heat_value is not None and not (math.isfinite(args.latent_heat_value)
+                                                   and args.latent_heat_value >= 0):
+        die(f"--latent-heat-value must be a number >= 0 J/g, got {args.latent_heat_value:g} — give e.g. 95 "
+            "(polypropylene) or 0 for none")
+    if args.solidification_range is not None:
+        low, high = args.solidification_range
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            die(f"--solidification-range must be LOW HIGH in °C with LOW < HIGH, got {low:g} {high:g} — give e.g. "
+                "100 130 (polypropylene)")
     plots = [args.plot + suffix for suffix in ("_history.png", "_section.png", "_boundary.png")] if args.plot else []
     checked = [(args.report, "--report")] + [(path, "--plot") for path in plots]
     boundary = []
