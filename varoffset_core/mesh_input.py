@@ -18,7 +18,7 @@ import warnings
 import numpy as np
 
 from .bvh import corner_bounds, triangle_centroids
-from .errors import AdviceWarning, InputError, ParameterError
+from .errors import AdviceWarning, InputError
 from .mesh_edges import edge_table
 from .mesh_files import LoadedMesh, StlFormatError, face_normals, nondegenerate_faces, read_stl
 
