@@ -64,7 +64,9 @@ def estimate(path, resolution: int):
         mesh, units = load_part_file(path)
         part = prepare_part(mesh, units=units, source=str(path))
     grid = VoxelGrid.around_bounds(part.bounds, radius_map.largest, resolution=resolution)
-    return memory.estimate_run(part, grid, params, radius_map, base=reading.base, input_stage=reading.peak)
+    # the measured command asks for no --fields, so its grids are freed after marching cubes
+    return memory.estimate_run(part, grid, params, radius_map, base=reading.base, input_stage=reading.peak,
+                               keep_grids=False)
 
 
 def measure_run(path, resolution: int, workdir: pathlib.Path) -> measure.Measurement:
@@ -89,6 +91,8 @@ def main(argv=None) -> int:
     parser.add_argument("--meshes", nargs="+", default=list(MESHES), help="names in the shared meshes folder")
     parser.add_argument("--no-generated", action="store_true", help="leave out the generated input")
     parser.add_argument("--u-shape", action="store_true", help="also the benchmark's U-shape (benchmarks/inputs.py)")
+    parser.add_argument("--estimate-only", action="store_true",
+                        help="print the estimates without running (for grids too large to run here)")
     parser.add_argument("--json", type=pathlib.Path, help="also write the rows as JSON")
     args = parser.parse_args(argv)
 
@@ -116,6 +120,10 @@ def main(argv=None) -> int:
             cases += [(generated, generated.name, n) for n in GENERATED_RESOLUTIONS]
         for path, name, n in cases:
             est = estimate(path, n)
+            if args.estimate_only:
+                print(f"| {name:42s} | {n:4d} | {est.counts['triangles']:9d} | {est.counts['voxels']:10d} "
+                      f"| {est.peak / 2 ** 20:12.0f} | {'':>12s} | {'':>5s} | {est.peak_stage:16s} |", flush=True)
+                continue
             m = measure_run(path, n, workdir)
             ratio = est.peak / (m.peak_rss_mb * 2 ** 20) if m.peak_rss_mb else float("nan")
             row = dict(mesh=name, resolution=n, triangles=est.counts["triangles"], voxels=est.counts["voxels"],
