@@ -11,6 +11,7 @@ import math
 import re
 import sys
 import types
+import warnings
 
 import numpy as np
 import pytest
@@ -165,6 +166,25 @@ def test_estimate_run_stages_follow_the_parameters():
                                 faces=0)
     assert known.counts["faces"] == 0 and known.stages["postprocess"] < full.stages["postprocess"]
     assert known.only("postprocess").stages == {"postprocess": known.stages["postprocess"]}
+
+
+def test_an_open_part_counts_the_winding_numbers_of_its_band():
+    box = trimesh.creation.box((40.0, 30.0, 6.0))
+    closed = prepare_part(box)
+    # the same triangles, one moved off its neighbours by a micrometre: the box has a crack
+    corners = box.triangles.copy()
+    corners[-1] += (0.0, 0.0, 1e-3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        opened = prepare_part(trimesh.Trimesh(corners.reshape(-1, 3), np.arange(3 * len(corners)).reshape(-1, 3),
+                                              process=False))
+    assert closed.watertight and not opened.watertight
+    params = OffsetParams(resolution=96)
+    shut, grid = estimate_for(closed, params)
+    gaping, _ = estimate_for(opened, params)
+    extra = memory.OPEN_SIGN_BYTES_PER_VOXEL * grid.num_voxels
+    assert gaping.stages["signed_distance"] - shut.stages["signed_distance"] == pytest.approx(extra, abs=2e3)
+    assert gaping.stages["offset_field"] == pytest.approx(shut.stages["offset_field"], abs=2e3)
 
 
 def test_kept_grids_count_after_marching_cubes_only():

@@ -28,7 +28,9 @@ stages keep included):
   ``READ_FILE_BYTES_PER_TRIANGLE`` (550–770 B); the prepared part is kept (about 230 B per
   triangle), the signed distance adds its pseudonormals and triangle lists,
   the shape diameter Embree's scene and BVH;
-* ``V``, the grid nodes: each stage's grids and those kept;
+* ``V``, the grid nodes: each stage's grids and those kept, and for a part that
+  is not closed the winding numbers of the signed distance's band
+  (``OPEN_SIGN_BYTES_PER_VOXEL``);
 * ``S``, the grid lines' crossings of the surface (``predicted_samples``: the
   part's area projected on the three axis planes over h²): the signed
   distance's band, the samples with their thickness and radius;
@@ -127,6 +129,10 @@ N = 256–1024 after the grids were slimmed (#17): the signed distance's sweeps 
 field on labels alone, the cut in place with floods instead of label grids. ``report`` is the end of
 a run without post-processing: the checks of the raw marching cubes mesh. The grids kept for
 ``fields`` after marching cubes are ``KEPT_GRID_BYTES_PER_VOXEL``, on top."""
+OPEN_SIGN_BYTES_PER_VOXEL = 18.0
+"""Added to the signed distance of a part that is not closed: the band nodes of its open bodies take their sign
+from winding numbers (their positions and values), and the band is most of the grid (34 B a voxel in all on the
+open teapot at N = 512, 32.5 on the open RPi case at N = 1024)."""
 RAY_CHUNK = 1 << 21
 FACES_PER_AREA = 3.4
 """Marching cubes faces per voxel area (h²) of the part's convex hull grown by the largest radius."""
@@ -623,6 +629,8 @@ def estimate_run(part, grid, params, radius_map, base: int | None = None, input_
 
     stages = {"input": int(input_stage)} if input_stage else {}
     stages["signed_distance"] = cost("signed_distance")
+    if not getattr(part, "watertight", True):
+        stages["signed_distance"] += OPEN_SIGN_BYTES_PER_VOXEL * v
     if params.medial_axis:
         stages["medial_axis"] = cost("medial_axis")
     kept = surface if sampled else 0.0
