@@ -57,6 +57,7 @@ import sys
 import numpy as np
 
 from .errors import MemoryBudgetError
+from .mesh_files import OWN_READER_SUFFIXES
 
 MIB = 2 ** 20
 GIB = 2 ** 30
@@ -71,8 +72,6 @@ SCIPY_IMPORTS_BYTES = 25 * MIB
 """scipy.sparse and scipy.spatial, which preparing the part and this estimate import, when not imported yet."""
 TRIMESH_IMPORTS_BYTES = 35 * MIB
 """trimesh, which reading any format but STL imports, when not imported yet."""
-TRIMESH_FREE_SUFFIXES = (".stl",)
-"""Files read without trimesh (``mesh_files.read_stl``)."""
 KERNELS_BYTES = 48 * MIB
 """The project's numba kernels loaded from the cache (pro rata for those not loaded yet), after the input stage."""
 COMPILE_BYTES = 360 * MIB
@@ -355,7 +354,7 @@ def process_base_bytes(needs_trimesh: bool = False) -> tuple:
     Parameters
     ----------
     needs_trimesh : bool
-        The input is read through trimesh (``needs_trimesh``).
+        The input is a file read through trimesh (not in ``mesh_files.OWN_READER_SUFFIXES``).
 
     Returns
     -------
@@ -534,12 +533,6 @@ def predicted_faces(vertices, radius: float, voxel_size: float) -> float:
 
 # --- the estimates -----------------------------------------------------------------------------------------
 
-def needs_trimesh(mesh_or_path) -> bool:
-    """Whether reading the input imports trimesh: a file in any format but STL."""
-    return (isinstance(mesh_or_path, (str, os.PathLike))
-            and os.path.splitext(os.fspath(mesh_or_path))[1].lower() not in TRIMESH_FREE_SUFFIXES)
-
-
 def estimate_input(mesh_or_path, base: int | None = None) -> MemoryEstimate:
     """Peak of reading and preparing the input, before it is read.
 
@@ -560,14 +553,16 @@ def estimate_input(mesh_or_path, base: int | None = None) -> MemoryEstimate:
     MemoryEstimate
         One stage, ``input``, and the ``base`` of the later stages.
     """
-    uses_trimesh = needs_trimesh(mesh_or_path)
+    is_file = isinstance(mesh_or_path, (str, os.PathLike))
+    suffix = os.path.splitext(os.fspath(mesh_or_path))[1].lower() if is_file else None
+    # a file the core does not read itself goes through trimesh, which may not be imported yet
+    uses_trimesh = is_file and suffix not in OWN_READER_SUFFIXES
     if base is None:
         base, later = process_base_bytes(uses_trimesh)
     else:
         base, later = int(base) + (TRIMESH_IMPORTS_BYTES if uses_trimesh else 0), KERNELS_BYTES
     faces = getattr(mesh_or_path, "faces", None)
-    if isinstance(mesh_or_path, (str, os.PathLike)):
-        suffix = os.path.splitext(os.fspath(mesh_or_path))[1].lower()
+    if is_file:
         triangles = file_triangles(mesh_or_path) or 0
         per = READ_FILE_BYTES_PER_TRIANGLE.get(suffix, READ_OTHER_BYTES_PER_TRIANGLE)
     elif faces is not None and hasattr(mesh_or_path, "body_of_face"):

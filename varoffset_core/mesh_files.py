@@ -24,6 +24,21 @@ EDGE_ZERO_MM = 1e-8
 """An edge shorter than this has no height (trimesh's ``tol.merge``)."""
 NORMAL_ZERO = float(np.finfo(np.float64).resolution * 100)
 """Cross products shorter than this (1e-13 mm²) give a zero normal (trimesh's ``TOL_ZERO``)."""
+OWN_READER_SUFFIXES = (".stl",)
+"""Files read here, without trimesh (``read_stl``); ``mesh_input`` reads the others through it."""
+
+
+def as_trimesh(vertices: np.ndarray, faces: np.ndarray):
+    """The mesh as a ``trimesh.Trimesh``, without processing (imports trimesh).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float, mm
+    faces : (m, 3) int
+    """
+    import trimesh
+
+    return trimesh.Trimesh(vertices, faces, process=False)
 
 
 @dataclass
@@ -44,9 +59,7 @@ class LoadedMesh:
 
     def to_trimesh(self):
         """The mesh as a ``trimesh.Trimesh`` (no processing)."""
-        import trimesh
-
-        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+        return as_trimesh(self.vertices, self.faces)
 
 
 class StlFormatError(ValueError):
@@ -163,7 +176,7 @@ def nondegenerate_faces(corners: np.ndarray, height: float) -> np.ndarray:
     edges = corners[:, 1:, :] - corners[:, :2, :]
     areas = np.sqrt((np.cross(edges[:, 0], edges[:, 1]) ** 2).sum(axis=1)) / 2.0
     heights = np.zeros((len(corners), 2))
-    for column, edge in enumerate((corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])):
+    for column, edge in enumerate((edges[:, 0], corners[:, 2] - corners[:, 0])):
         length = (edge ** 2).sum(axis=1) ** 0.5
         long_enough = length > EDGE_ZERO_MM
         heights[long_enough, column] = areas[long_enough] * 2 / length[long_enough]
@@ -204,4 +217,4 @@ def write_mesh(path, vertices: np.ndarray, faces: np.ndarray) -> None:
         with open(path, "wb") as fh:
             fh.write(stl_bytes(vertices, faces))
         return
-    LoadedMesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64)).to_trimesh().export(path)
+    as_trimesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64)).export(path)

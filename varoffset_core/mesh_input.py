@@ -20,7 +20,8 @@ import numpy as np
 from .bvh import corner_bounds, triangle_centroids
 from .errors import AdviceWarning, InputError
 from .mesh_edges import edge_table
-from .mesh_files import LoadedMesh, StlFormatError, face_normals, nondegenerate_faces, read_stl
+from .mesh_files import (OWN_READER_SUFFIXES, LoadedMesh, StlFormatError, as_trimesh, face_normals,
+                         nondegenerate_faces, read_stl)
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".3mf")
 STEP_SUFFIXES = (".step", ".stp")
@@ -118,9 +119,7 @@ class PartMesh:
 
     def to_trimesh(self):
         """The prepared part as a ``trimesh.Trimesh`` (no processing)."""
-        import trimesh
-
-        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+        return as_trimesh(self.vertices, self.faces)
 
 
 def load_part_file(path) -> tuple:
@@ -166,7 +165,7 @@ def load_part_file(path) -> tuple:
     if suffix not in MESH_SUFFIXES:
         raise InputError(f"input {path!r} has an unknown extension {suffix or '(none)'!r} — use one of "
                          + ", ".join(MESH_SUFFIXES + STEP_SUFFIXES))
-    if suffix == ".stl":
+    if suffix in OWN_READER_SUFFIXES:  # STL, the one format read here
         return _load_stl(path), "mm (assumed)"
     if suffix == ".3mf":
         for module in ("lxml.etree", "networkx"):

@@ -17,7 +17,7 @@ from .inner_offset import inner_offset_surface
 from .isosurface import cut_offset_field, marching_cubes_mesh
 from .medial_axis import outer_medial_axis
 from .memory import check_memory, estimate_input, estimate_run, peak_memory_mb, release_free_memory
-from .mesh_files import LoadedMesh
+from .mesh_files import as_trimesh
 from .mesh_input import PartMesh, load_part_file, mesh_from_arrays, prepare_part, used_vertices
 from .offset_field import sphere_union_field
 from .params import MAX_ERROR_VOXELS, OffsetParams
@@ -88,12 +88,12 @@ class OffsetResult:
     @cached_property
     def mesh(self):
         """The offset solid as a ``trimesh.Trimesh`` (no processing)."""
-        return LoadedMesh(self.vertices, self.faces).to_trimesh()
+        return as_trimesh(self.vertices, self.faces)
 
     @cached_property
     def inner_mesh(self):
         """The inner offset as a ``trimesh.Trimesh``, or None without ``inner_offset``."""
-        return LoadedMesh(*self.inner).to_trimesh() if self.inner is not None else None
+        return as_trimesh(*self.inner) if self.inner is not None else None
 
     @property
     def fields(self) -> dict:
