@@ -87,3 +87,19 @@ def test_halves_on_two_threads_join_into_closed_shells(monkeypatch):
     shells = shell_report(v, f)
     assert shells.closed and shells.shells == 2 and (shells.genus == 0).all()
     assert pymeshlab_self_intersections(v, f) == 0
+
+
+def test_inputs_are_left_as_given_on_both_paths(monkeypatch):
+    """The kernel works in place on arrays it is handed: ``decimate`` gives it copies on the one-thread path
+    and fresh slices on the two-thread one, so the caller's vertices and faces come back unchanged."""
+    import varoffset_core.decimation as decimation
+
+    sphere = trimesh.creation.icosphere(5, radius=10.0)
+    for split in (10 ** 9, 1_000):
+        monkeypatch.setattr(decimation, "SPLIT_FACES", split)
+        vertices = np.array(sphere.vertices, dtype=np.float64)
+        faces = np.array(sphere.faces, dtype=np.int64)
+        kept_v, kept_f = vertices.copy(), faces.copy()
+        v, f, _ = decimate(vertices, faces, 2000, 0.05)
+        assert len(f) <= 2000
+        assert np.array_equal(vertices, kept_v) and np.array_equal(faces, kept_f)

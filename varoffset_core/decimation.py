@@ -724,7 +724,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     vertices : (n, 3) float64, mm
     faces : (m, 3) int64
         A closed two-manifold (a boundary or non-manifold edge is never collapsed, and the loop stops if the
-        queue ever outgrows its room).
+        queue ever outgrows its room). Overwritten, as are ``Q_given`` and ``W_given``: pass copies.
     target : int
         Face count to stop at.
     max_error : float, mm
@@ -755,19 +755,22 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     """
     n = vertices.shape[0]
     m = faces.shape[0]
-    V = vertices.copy()
-    F = faces.copy()
+    # worked on in place: the callers hand over arrays of their own, which saves a copy of the mesh and its
+    # quadrics (80 B a face) at the decimation's peak
+    V = vertices
+    F = faces
     if Q_given.shape[0] == n:
-        Q = Q_given.copy()
-        W = W_given.copy()
+        Q = Q_given
+        W = W_given
     else:
         Q, W = vertex_quadrics(V, F)
     face_alive = np.ones(m, np.bool_)
     vertex_alive = np.ones(n, np.bool_)
     version = np.zeros(n, np.int64)
     # Vertex v's faces are ref_face[tstart[v] : tstart[v] + tcount[v]], dead faces included until the next
-    # rebuild. 3m references to begin with; the other 3m take the lists that collapses append.
-    ref_face = np.empty(6 * m, np.int64)
+    # rebuild. 3m references to begin with; the other 3m take the lists that collapses append. int32: a face
+    # index fits (a mesh of 2^31 / 6 faces would need some 50 GB here), and it is 24 B a face less than int64.
+    ref_face = np.empty(6 * m, np.int32)
     tstart = np.empty(n, np.int64)
     tcount = np.empty(n, np.int64)
     ref_used = _rebuild_refs(F, face_alive, ref_face, tstart, tcount)
@@ -908,8 +911,8 @@ def decimate(vertices, faces, target_faces: int, max_error: float):
         v, f, worst, _ = _decimate_in_halves(vertices, faces, int(target_faces), float(max_error))
     else:
         none = np.zeros(len(vertices), np.bool_)
-        v, f, worst, _, _, _, _ = _decimate(vertices, faces, int(target_faces), float(max_error), none,
-                                            np.empty((0, 10)), np.empty(0))
+        v, f, worst, _, _, _, _ = _decimate(vertices.copy(), faces.copy(), int(target_faces), float(max_error),
+                                            none, np.empty((0, 10)), np.empty(0))
     return v, f, float(worst)
 
 
@@ -932,27 +935,33 @@ def _decimate_in_halves(vertices, faces, target, max_error):
     locked = np.zeros(len(vertices), np.bool_)
     locked[faces[seam].ravel()] = True
     q_full, w_full = vertex_quadrics(vertices, faces)
-    halves = []
+    # each half's mesh and quadrics, which its decimation overwrites; the whole mesh's quadrics are kept
+    # only at the seam, so that the input and one set of quadrics are what the two threads start from
+    halves, inputs = [], []
     for sel in (left, right):
         in_half = np.zeros(len(vertices), bool)
         in_half[faces[sel].ravel()] = True
         used = np.flatnonzero(in_half)
         local_of = np.empty(len(vertices), np.int64)
         local_of[used] = np.arange(used.size)
-        halves.append((used, local_of[faces[sel]]))
+        halves.append(used)
+        inputs.append((vertices[used], local_of[faces[sel]], locked[used], q_full[used], w_full[used]))
+    seam_vertices = np.flatnonzero(locked)
+    seam_q, seam_w = q_full[seam_vertices], w_full[seam_vertices]
+    del q_full, w_full, local_of
     share = target * 0.5 * (1.0 - seam.mean())
 
     def run(half):
-        used, local = half
-        return _decimate(vertices[used], local, max(int(share), 1), max_error, locked[used],
-                         q_full[used], w_full[used])
+        v, f, lock, q, w = inputs[half]
+        inputs[half] = None
+        return _decimate(v, f, max(int(share), 1), max_error, lock, q, w)
 
     with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(run, halves))
+        results = list(pool.map(run, range(2)))
     parts_v, parts_q, parts_w, parts_f = [], [], [], []
     merged_of = -np.ones(len(vertices), np.int64)
     offset = 0
-    for (used, _), (v, f, _, _, remap, q, w) in zip(halves, results):
+    for used, (v, f, _, _, remap, q, w) in zip(halves, results):
         kept_local = np.flatnonzero(remap >= 0)
         keep = ~locked[used[kept_local]]
         new_index = -np.ones(len(v), np.int64)
@@ -964,11 +973,10 @@ def _decimate_in_halves(vertices, faces, target, max_error):
         locked_out = remap[kept_local[~keep]]
         locked_global = used[kept_local[~keep]]
         parts_f.append((f, new_index, locked_out, locked_global))
-    seam_vertices = np.flatnonzero(locked)
     merged_of[seam_vertices] = offset + np.arange(seam_vertices.size)
     merged_v = np.concatenate(parts_v + [vertices[seam_vertices]])
-    merged_q = np.concatenate(parts_q + [q_full[seam_vertices]])
-    merged_w = np.concatenate(parts_w + [w_full[seam_vertices]])
+    merged_q = np.concatenate(parts_q + [seam_q])
+    merged_w = np.concatenate(parts_w + [seam_w])
     merged_f = [merged_of[faces[seam]]]
     for f, new_index, locked_out, locked_global in parts_f:
         new_index[locked_out] = merged_of[locked_global]
