@@ -33,6 +33,8 @@ from .grid import VoxelGrid
 
 SLIT_VALUE_VOXELS = 0.5
 SLIT_NEIGHBOUR_VOXELS = -1.4
+MAX_STAMP = 127
+"""Most passes of the well-composedness repair (its visit stamps are int8)."""
 NODE_SNAP_VOXELS = 0.02
 
 
@@ -250,17 +252,18 @@ def _well_compose(field, slit, keys, stored, sdf, min_fill, slit_value, near_cut
     In place on ``field`` (mm) and ``slit``. ``keys`` and ``stored`` hold the offset before the cut at
     the nodes the cut may change (``_offset_at``); ``near_cut_keys`` are the sorted flat indices of the
     cut as it came from the medial-axis stage and of their face-neighbours. Each pass visits every cell
-    with a slit corner; passes repeat, up to ``max_passes``, while they change something, since a repair
-    can make a neighbouring cell critical.
+    with a slit corner; passes repeat, up to ``max_passes`` (at most ``MAX_STAMP``), while they change
+    something, since a repair can make a neighbouring cell critical.
     """
     nx, ny, nz = field.shape
-    seen = np.zeros(field.shape, np.int32)
+    # one byte a node: the stamps are the pass numbers, at most MAX_STAMP
+    seen = np.zeros(field.shape, np.int8)
     cube_in = np.empty(8, np.bool_)
     ci = np.empty(8, np.int64)
     cj = np.empty(8, np.int64)
     ck = np.empty(8, np.int64)
     changes = 0
-    for stamp in range(1, max_passes + 1):
+    for stamp in range(1, min(max_passes, MAX_STAMP) + 1):
         todo = np.argwhere(slit)
         changed = 0
         for t in range(todo.shape[0]):
