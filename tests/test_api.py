@@ -208,3 +208,19 @@ def test_a_grid_too_coarse_for_the_radius_is_warned_about_before_the_work():
     with pytest.warns(CoarseGridWarning), pytest.raises(Cancelled):
         compute_offset(cube, OffsetParams(resolution=32, radius_map="constant:4", medial_axis=False), progress=stop)
 
+
+
+def test_samples_come_back_with_the_normals_the_run_let_go():
+    """The run drops the samples' normals after the shape diameter (they are the hit triangles' normals):
+    ``surface_samples()`` and ``fields`` give them back equal to a fresh sampling's, one per sample."""
+    from varoffset_core.surface_samples import sample_surface_on_grid_lines
+
+    plate = trimesh.creation.box((40, 30, 3.0))
+    result = compute_offset(plate, OffsetParams(resolution=48))
+    fresh = sample_surface_on_grid_lines(result.part.triangles, result.part.face_normals, result.grid)
+    samples = result.surface_samples()
+    assert samples.normals is not None and samples.normals.dtype == np.float64
+    for name in ("points", "normals", "face", "axis", "line"):
+        assert np.array_equal(getattr(samples, name), getattr(fresh, name)), name
+    assert np.array_equal(result.fields["normals"], fresh.normals)
+    assert np.allclose(np.linalg.norm(result.fields["normals"], axis=1), 1.0)

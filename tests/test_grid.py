@@ -37,3 +37,18 @@ def test_index_world_round_trip():
 def test_invalid_input(kwargs):
     with pytest.raises(ParameterError):
         VoxelGrid(**kwargs)
+
+
+@pytest.mark.parametrize("shape", [(1, 1, 1), (3, 5, 7), (8, 8, 8), (2, 9, 13)])
+def test_packed_mask_round_trips(shape):
+    """pack_mask keeps a bit a node (C order) and unpack_mask gives back the same C-ordered bool grid."""
+    from varoffset_core.grid import pack_mask, unpack_mask
+
+    mask = np.random.default_rng(sum(shape)).random(shape) < 0.3
+    bits = pack_mask(mask)
+    assert bits.dtype == np.uint8 and bits.size == -(-mask.size // 8)
+    back = unpack_mask(bits, shape)
+    assert back.dtype == bool and back.flags.c_contiguous and back.shape == shape
+    assert np.array_equal(back, mask)
+    assert np.array_equal(unpack_mask(pack_mask(mask.transpose(2, 0, 1)), (shape[2], shape[0], shape[1])),
+                          mask.transpose(2, 0, 1))

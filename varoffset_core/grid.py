@@ -137,3 +137,23 @@ class VoxelGrid:
     def as_dict(self) -> dict:
         """JSON-ready description."""
         return {"origin": list(self.origin), "voxel_size": self.voxel_size, "shape": list(self.shape)}
+
+
+def pack_mask(mask: np.ndarray) -> np.ndarray:
+    """A boolean grid as bits: (ceil(size / 8),) uint8, C order (``unpack_mask`` gives it back).
+
+    Examples
+    --------
+    >>> mask = np.zeros((3, 2, 5), bool)
+    >>> mask[1, 0, 4] = mask[2, 1, 0] = True
+    >>> bits = pack_mask(mask)
+    >>> bits.nbytes, bool((unpack_mask(bits, mask.shape) == mask).all())
+    (4, True)
+    """
+    return np.packbits(np.ascontiguousarray(mask, dtype=bool).reshape(-1))
+
+
+def unpack_mask(bits: np.ndarray, shape) -> np.ndarray:
+    """The (nx, ny, nz) C-ordered bool grid that ``pack_mask`` made ``bits`` of."""
+    shape = tuple(int(n) for n in shape)
+    return np.unpackbits(bits, count=math.prod(shape)).view(bool).reshape(shape)

@@ -24,8 +24,14 @@ from .progress import report
 
 
 @njit(cache=True, parallel=True)
-def _sphere_distance(labels, centres, radii, origin, h, shape, out):
-    """``|x - c| - r`` (mm) of the labelled sphere at every node into ``out``; inf where no label."""
+def _sphere_distance_over_labels(labels, centres, radii, origin, h, shape):
+    """``|x - c| - r`` (mm, float32) of the labelled sphere at every node, written over ``labels``; inf where none.
+
+    ``labels`` (nx, ny, nz) int32 becomes the field: each node's label is read before its value is written to
+    the same four bytes, and no node reads another's, so the field needs no grid of its own. Returns the
+    float32 view.
+    """
+    out = labels.view(np.float32)
     nx, ny, nz = shape[0], shape[1], shape[2]
     for i in prange(nx):
         px = origin[0] + h * i
@@ -40,6 +46,7 @@ def _sphere_distance(labels, centres, radii, origin, h, shape, out):
                 dy = py - centres[lab, 1]
                 dz = origin[2] + h * k - centres[lab, 2]
                 out[i, j, k] = np.sqrt(dx * dx + dy * dy + dz * dz) - radii[lab]
+    return out
 
 
 def sphere_union_field(grid: VoxelGrid, samples, radii, progress=None) -> np.ndarray:
@@ -74,7 +81,6 @@ def sphere_union_field(grid: VoxelGrid, samples, radii, progress=None) -> np.nda
     # the power transform in voxel units: parabola heights -r², centres at the nodes of the sample's line
     # (its indices there, exact integers) and off-node along it
     heights = -(radii / h) ** 2
-    index = np.arange(len(samples), dtype=np.int64)
     centres = (samples.points - grid.origin_array) / h
     line = np.asarray(samples.line, dtype=np.int64).reshape(-1, 2)
     for axis in range(3):
@@ -85,7 +91,8 @@ def sphere_union_field(grid: VoxelGrid, samples, radii, progress=None) -> np.nda
 
     def first_pass(axis, out=None):
         sel = samples.axis == axis
-        return sphere_labels_on_lines(shape, axis, line[sel], centres[sel, axis], heights[sel], index[sel], out=out)
+        return sphere_labels_on_lines(shape, axis, line[sel], centres[sel, axis], heights[sel], np.flatnonzero(sel),
+                                      out=out)
 
     # A minimum over spheres splits into minima over groups, and each group needs one pass per axis, its
     # first along its samples' lines. The samples on x-lines (x, then y) and on y-lines (y, then x) are
@@ -104,8 +111,7 @@ def sphere_union_field(grid: VoxelGrid, samples, radii, progress=None) -> np.nda
     minimum_label_into(labels, other, centres, heights)
     del other
     report(progress, "offset_field", 0.8)
-    field = np.empty(shape, np.float32)
-    _sphere_distance(labels, np.ascontiguousarray(samples.points), radii, grid.origin_array, h,
-                     np.asarray(shape, dtype=np.int64), field)
+    field = _sphere_distance_over_labels(labels, np.ascontiguousarray(samples.points), radii, grid.origin_array, h,
+                                         np.asarray(shape, dtype=np.int64))
     report(progress, "offset_field", 1.0)
     return field

@@ -12,7 +12,7 @@ import warnings
 import numpy as np
 
 from .errors import AdviceWarning, InputError, ParameterError
-from .grid import VoxelGrid
+from .grid import VoxelGrid, pack_mask, unpack_mask
 from .inner_offset import inner_offset_surface
 from .isosurface import cut_offset_field, marching_cubes_mesh
 from .medial_axis import outer_medial_axis
@@ -111,6 +111,11 @@ class OffsetResult:
         """The samples where the grid lines cross the part's surface (taken now if the run took none)."""
         if self._samples is None:
             self._samples = sample_surface_on_grid_lines(self.part.triangles, self.part.face_normals, self.grid)
+        elif self._samples.normals is None:
+            # the run let the normals go after the shape diameter: they are the hit triangles' normals
+            s = self._samples
+            self._samples = SurfaceSamples(s.points, np.asarray(self.part.face_normals, dtype=np.float64)[s.face],
+                                           s.face, s.axis, s.line)
         return self._samples
 
     def thickness_at(self, points) -> np.ndarray:
@@ -319,9 +324,12 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
         report(progress, "medial_axis", 0.0)
         medial = outer_medial_axis(part_sdf, h, params.medial_threshold, min_distance,
                                    connect_stairs=params.stair_connect)
+        candidates = int(medial.sum())
+        # held a bit a voxel until the cut: the offset field's label grids are the run's largest
+        medial = pack_mask(medial)
         report(progress, "medial_axis", 1.0)
     else:
-        medial = None
+        medial, candidates = None, 0
     lap("medial_axis")
 
     samples = None
@@ -334,6 +342,12 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
                              "or give a smaller voxel_size", mentions=("resolution", "voxel_size"))
         shdf = shape_diameter(part, samples, h, rays=params.rays, progress=progress)
         thickness, unresolved = shdf.thickness, shdf.unresolved
+        # the rest of the run needs neither the unsmoothed thickness nor the normals (24 B a sample), which
+        # OffsetResult takes again from the part's face normals when asked
+        del shdf
+        samples = SurfaceSamples(samples.points, None, samples.face, samples.axis, samples.line)
+        # the rays' chunks were freed into the heap, below the grids to come (which are mapped apart)
+        release_free_memory()
     lap("shape_diameter")
 
     report(progress, "offset_field", 0.0)
@@ -348,7 +362,7 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     lap("offset_field")
 
     report(progress, "isosurface", 0.0)
-    candidates = int(medial.sum()) if medial is not None else 0
+    medial = unpack_mask(medial, grid.shape) if medial is not None else None
     # the cut works in place: the offset becomes the cut field and the medial voxels the slit
     cut = cut_offset_field(offset, medial, h, part_sdf=part_sdf, min_fill=min_distance - h,
                            slit_steps=params.stair_connect, overwrite=True)
@@ -365,6 +379,8 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     check_memory(estimate_run(part, grid, params, radius_map, base=reading.base, faces=len(faces),
                               inner_voxels=inner_voxels, keep_grids=keep_grids).only("postprocess", "report", "inner_offset"),
                  params.max_memory_gb, "post-processing the offset")
+    # the cut's and marching cubes' working arrays were freed into the heap, which the decimation reuses in part
+    release_free_memory()
     report(progress, "isosurface", 1.0)
     lap("isosurface")
 
