@@ -1,7 +1,7 @@
 """The memory estimate against the measured peak: the calibration study of ``varoffset_core/memory.py``.
 
     python benchmarks/memory_estimate.py [--resolutions 128 256] [--meshes NAME ...] [--no-generated]
-                                         [--u-shape] [--json OUT.json]
+                                         [--u-shape] [--ribbed-box] [--json OUT.json]
 
 For every shared mesh (``../shared/meshes``, or ``VAROFFSET_MESHES``) and resolution, and for a
 generated input of over a million triangles at small grids, it
@@ -91,6 +91,7 @@ def main(argv=None) -> int:
     parser.add_argument("--meshes", nargs="+", default=list(MESHES), help="names in the shared meshes folder")
     parser.add_argument("--no-generated", action="store_true", help="leave out the generated input")
     parser.add_argument("--u-shape", action="store_true", help="also the benchmark's U-shape (benchmarks/inputs.py)")
+    parser.add_argument("--ribbed-box", action="store_true", help="also the benchmark's ribbed box (benchmarks/inputs.py)")
     parser.add_argument("--estimate-only", action="store_true",
                         help="print the estimates without running (for grids too large to run here)")
     parser.add_argument("--json", type=pathlib.Path, help="also write the rows as JSON")
@@ -115,6 +116,12 @@ def main(argv=None) -> int:
             u_shape = workdir / "u_shape.stl"
             u_shape_mesh().export(u_shape)
             cases += [(u_shape, u_shape.name, n) for n in args.resolutions]
+        if args.ribbed_box:
+            from inputs import complex_box_mesh
+
+            ribbed_box = workdir / "ribbed_box.stl"
+            complex_box_mesh().export(ribbed_box)
+            cases += [(ribbed_box, ribbed_box.name, n) for n in args.resolutions]
         if not args.no_generated:
             generated = generated_input(workdir)
             cases += [(generated, generated.name, n) for n in GENERATED_RESOLUTIONS]

@@ -114,18 +114,20 @@ class StageCost:
 
 
 STAGE_COSTS = {
-    "signed_distance": StageCost(triangle=590, voxel=12.5, surface=250),
+    "signed_distance": StageCost(triangle=590, voxel=12.0, surface=250),
     "medial_axis": StageCost(triangle=420, voxel=5.0, surface=600),
     "shape_diameter": StageCost(triangle=390, voxel=5.0, surface=600, ray=24),
-    "offset_field": StageCost(triangle=330, voxel=13.0, surface=300),
-    "isosurface": StageCost(triangle=330, voxel=11.0, surface=300, face=60),
-    "postprocess": StageCost(triangle=330, voxel=0.0, surface=335, face=300),
-    "report": StageCost(triangle=330, voxel=0.0, surface=480, face=400),
+    "offset_field": StageCost(triangle=330, voxel=12.0, surface=268),
+    "isosurface": StageCost(triangle=330, voxel=8.0, surface=268, face=60),
+    "postprocess": StageCost(triangle=330, voxel=0.0, surface=303, face=180),
+    "report": StageCost(triangle=330, voxel=0.0, surface=448, face=400),
 }
 """Calibrated on the shared meshes at N = 64–384 and icospheres of 20k–1.3M triangles
 (``benchmarks/memory_estimate.py``), the voxel terms again on the U-shape and the 202k FW13 cover at
 N = 256–1024 after the grids were slimmed (#17): the signed distance's sweeps in place, the offset
-field on labels alone, the cut in place with floods instead of label grids. ``report`` is the end of
+field on labels alone and written over them (two int32 grids, the part's distance, the medial mask a
+bit a voxel), the cut in place with floods instead of label grids, the decimation in place on its
+input, the samples' normals and unsmoothed thickness (32 B) let go after the shape diameter. ``report`` is the end of
 a run without post-processing: the checks of the raw marching cubes mesh. The grids kept for
 ``fields`` after marching cubes are ``KEPT_GRID_BYTES_PER_VOXEL``, on top."""
 OPEN_SIGN_BYTES_PER_VOXEL = 18.0
