@@ -127,9 +127,10 @@ STAGE_COSTS = {
 N = 256–1024 after the grids were slimmed (#17): the signed distance's sweeps in place, the offset
 field on labels alone and written over them (two int32 grids, the part's distance, the medial mask a
 bit a voxel), the cut in place with floods instead of label grids, the decimation in place on its
-input, the samples' normals and unsmoothed thickness (32 B) let go after the shape diameter. ``report`` is the end of
-a run without post-processing: the checks of the raw marching cubes mesh. The grids kept for
-``fields`` after marching cubes are ``KEPT_GRID_BYTES_PER_VOXEL``, on top."""
+input, the samples' normals and unsmoothed thickness (32 B) let go after the shape diameter; and on
+the ribbed box and the RPi cases at N = 256–1024. ``report`` is the end of a run without
+post-processing: the checks of the raw marching cubes mesh. The grids kept for ``fields`` after
+marching cubes are ``KEPT_GRID_BYTES_PER_VOXEL``, on top."""
 OPEN_SIGN_BYTES_PER_VOXEL = 18.0
 """Added to the signed distance of a part that is not closed: the band nodes of its open bodies take their sign
 from winding numbers (their positions and values), and the band is most of the grid (34 B a voxel in all on the
