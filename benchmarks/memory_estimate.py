@@ -110,18 +110,12 @@ def main(argv=None) -> int:
     print("|" + "|".join("-" * (len(c)) for c in header.split("|")[1:-1]) + "|", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         workdir = pathlib.Path(tmp)
-        if args.u_shape:
-            from inputs import u_shape_mesh
+        built = [name for name, asked in (("u_shape", args.u_shape), ("complex_box", args.ribbed_box)) if asked]
+        if built:
+            from inputs import prepare_parts
 
-            u_shape = workdir / "u_shape.stl"
-            u_shape_mesh().export(u_shape)
-            cases += [(u_shape, u_shape.name, n) for n in args.resolutions]
-        if args.ribbed_box:
-            from inputs import complex_box_mesh
-
-            ribbed_box = workdir / "ribbed_box.stl"
-            complex_box_mesh().export(ribbed_box)
-            cases += [(ribbed_box, ribbed_box.name, n) for n in args.resolutions]
+            for part in prepare_parts(built, workdir):
+                cases += [(part.path, part.path.name, n) for n in args.resolutions]
         if not args.no_generated:
             generated = generated_input(workdir)
             cases += [(generated, generated.name, n) for n in GENERATED_RESOLUTIONS]

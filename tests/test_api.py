@@ -209,7 +209,6 @@ def test_a_grid_too_coarse_for_the_radius_is_warned_about_before_the_work():
         compute_offset(cube, OffsetParams(resolution=32, radius_map="constant:4", medial_axis=False), progress=stop)
 
 
-
 def test_samples_come_back_with_the_normals_the_run_let_go():
     """The run drops the samples' normals after the shape diameter (they are the hit triangles' normals):
     ``surface_samples()`` and ``fields`` give them back equal to a fresh sampling's, one per sample."""
