@@ -33,9 +33,10 @@ from .grid import VoxelGrid
 
 SLIT_VALUE_VOXELS = 0.5
 SLIT_NEIGHBOUR_VOXELS = -1.4
-MAX_STAMP = 127
-"""Most passes of the well-composedness repair (its visit stamps are int8)."""
+WELL_COMPOSE_PASSES = 16
+"""Most passes of the well-composedness repair; its visit stamps are int8, so at most 127."""
 NODE_SNAP_VOXELS = 0.02
+assert WELL_COMPOSE_PASSES <= np.iinfo(np.int8).max, "the repair's visit stamps are int8"
 
 
 class CutField(NamedTuple):
@@ -246,24 +247,24 @@ def _in_keys(keys, flat):
 
 
 @njit(cache=True)
-def _well_compose(field, slit, keys, stored, sdf, min_fill, slit_value, near_cut_keys, slit_steps, max_passes):
+def _well_compose(field, slit, keys, stored, sdf, min_fill, slit_value, near_cut_keys, slit_steps):
     """Repair the cells at the slits whose inside corners touch only diagonally; returns the repairs made.
 
     In place on ``field`` (mm) and ``slit``. ``keys`` and ``stored`` hold the offset before the cut at
     the nodes the cut may change (``_offset_at``); ``near_cut_keys`` are the sorted flat indices of the
     cut as it came from the medial-axis stage and of their face-neighbours. Each pass visits every cell
-    with a slit corner; passes repeat, up to ``max_passes`` (at most ``MAX_STAMP``), while they change
-    something, since a repair can make a neighbouring cell critical.
+    with a slit corner; passes repeat, up to ``WELL_COMPOSE_PASSES``, while they change something, since a
+    repair can make a neighbouring cell critical.
     """
     nx, ny, nz = field.shape
-    # one byte a node: the stamps are the pass numbers, at most MAX_STAMP
+    # one byte a node: the stamps are the pass numbers, which int8 holds up to 127
     seen = np.zeros(field.shape, np.int8)
     cube_in = np.empty(8, np.bool_)
     ci = np.empty(8, np.int64)
     cj = np.empty(8, np.int64)
     ck = np.empty(8, np.int64)
     changes = 0
-    for stamp in range(1, min(max_passes, MAX_STAMP) + 1):
+    for stamp in range(1, WELL_COMPOSE_PASSES + 1):
         todo = np.argwhere(slit)
         changed = 0
         for t in range(todo.shape[0]):
@@ -449,7 +450,7 @@ def cut_offset_field(offset: np.ndarray, medial: np.ndarray | None, voxel_size: 
     if slit.any():
         near_cut = face_neighbourhood(np.flatnonzero(slit.reshape(-1)), field.shape)
         _well_compose(field, slit, keys, stored, np.asarray(part_sdf, dtype=np.float32), np.float32(min_fill),
-                      slit_value, near_cut, bool(slit_steps), 16)
+                      slit_value, near_cut, bool(slit_steps))
         # a repair can close a slit piece off from the outside: fill those back too
         trapped = trapped_mask(field > 0, overwrite=True)
         if trapped is not None:

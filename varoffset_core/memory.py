@@ -242,9 +242,10 @@ def peak_memory_mb() -> float:
 def release_free_memory() -> None:
     """Collect garbage cycles and hand freed heap pages back to the system.
 
-    Reading a mesh leaves reference cycles (trimesh's caches) and freed heap
-    memory behind, 300–400 bytes per input triangle; the later stages would
-    otherwise start from that.
+    Called where a stage has let go of large arrays: after reading a mesh (reference cycles of
+    trimesh's caches and freed heap memory, 300–400 bytes per input triangle), after the shape
+    diameter (the rays' batches and the samples' normals) and after marching cubes (the cut's and
+    marching cubes' working arrays); the later stages would otherwise start from what glibc keeps.
     """
     gc.collect()
     if sys.platform.startswith("linux"):
