@@ -13,6 +13,7 @@ nearest sample on its own side of the surface (``PatchLayout.assign``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+import warnings
 
 import numpy as np
 
@@ -118,7 +119,10 @@ def patch_layout(offset_mesh, section, size: float, normal_mm: float = 5.0, seed
     else:
         rng = np.random.default_rng(seed)
         init = feats[rng.choice(len(s), size=n, replace=False)]
-        _, labels = kmeans2(feats, init, iter=30, minit="matrix")
+        with warnings.catch_warnings():
+            # a cluster left empty is no fault here: the labels are renumbered below, and P counts the used ones
+            warnings.filterwarnings("ignore", message="One of the clusters is empty", category=UserWarning)
+            _, labels = kmeans2(feats, init, iter=30, minit="matrix")
     labels = _merge_small(labels, feats, s.weights, SMALLEST_SHARE * (size if section is not None else size * size))
     used, labels = np.unique(labels, return_inverse=True)
     return PatchLayout(points=s.points, normals=s.normals, weights=s.weights, labels=labels.astype(np.int64),
