@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from varoffset_core.grid import VoxelGrid
-from varoffset_core.isosurface import (NODE_SNAP_VOXELS, SLIT_VALUE_VOXELS, count_regions, crossing_cells,
+from varoffset_core.isosurface import (NODE_SNAP_VOXELS, SLIT_VALUE_VOXELS, count_regions,
                                        cut_offset_field, marching_cubes_mesh, trapped_mask)
 from varoffset_core.mesh_checks import shell_report
 
@@ -105,23 +105,6 @@ def test_marching_cubes_is_outward_watertight_and_keeps_vertices_off_nodes():
     assert (off_node.max(axis=1) >= NODE_SNAP_VOXELS * 0.5).all()
     marching_cubes_mesh(field, grid, overwrite=True)
     assert (np.abs(field) >= np.float32(NODE_SNAP_VOXELS * H) * 0.999).all()
-
-
-def test_marching_cubes_over_crossing_cells_only_matches_the_full_scan():
-    from skimage.measure import marching_cubes
-
-    rng = np.random.default_rng(3)
-    for shape in [(7, 9, 8), (12, 5, 11), (16, 16, 16)]:
-        field = (rng.normal(size=shape) + 0.4).astype(np.float32)
-        mask = crossing_cells(field)
-        corners = np.stack([field[a:a + shape[0] - 1, b:b + shape[1] - 1, c:c + shape[2] - 1] < 0
-                            for a in (0, 1) for b in (0, 1) for c in (0, 1)])
-        mixed = corners.any(axis=0) & ~corners.all(axis=0)
-        assert np.array_equal(mask[1:, 1:, 1:], mixed) and not mask[0].any()
-        full = marching_cubes(field, 0.0, allow_degenerate=False)
-        masked = marching_cubes(field, 0.0, allow_degenerate=False, mask=mask)
-        assert len(full[1]) > 50
-        assert np.array_equal(full[0], masked[0]) and np.array_equal(full[1], masked[1])
 
 
 def test_marching_cubes_refuses_a_field_without_a_surface():

@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from .grid import VoxelGrid
+from .marching_cubes import marching_cubes
 
 SLIT_VALUE_VOXELS = 0.5
 SLIT_NEIGHBOUR_VOXELS = -1.4
@@ -474,60 +475,6 @@ def _snap_near_zero(field, snap, out):
     return inside
 
 
-@njit(cache=True, parallel=True)
-def crossing_cells(field):
-    """Which cells of a field change sign, in the layout of scikit-image's ``marching_cubes(mask=...)``.
-
-    Marching cubes visits only the cells that this marks, which makes no
-    difference to its output (cells without a sign change give no triangles)
-    and saves it the scan of the others (the figures are in
-    docs/performance.md).
-
-    Parameters
-    ----------
-    field : (nx, ny, nz) float32
-        No value exactly zero (see ``marching_cubes_mesh``).
-
-    Returns
-    -------
-    (nx, ny, nz) bool
-        True at node ``(i, j, k)`` when the cell spanning nodes ``i-1..i``,
-        ``j-1..j``, ``k-1..k`` has corners on both sides of zero
-        (scikit-image reads the mask at a cell's upper corner).
-
-    Examples
-    --------
-    >>> field = np.ones((4, 4, 4), np.float32); field[1, 1, 1] = -1
-    >>> [tuple(int(v) for v in node) for node in np.argwhere(crossing_cells(field))][:2]
-    [(1, 1, 1), (1, 1, 2)]
-    """
-    nx, ny, nz = field.shape
-    mask = np.zeros(field.shape, np.bool_)
-    # a cell is marked at its upper corner, so the nodes with an index 0 stay False
-    for i in prange(1, nx):
-        for j in range(1, ny):
-            for k in range(1, nz):
-                inside = 0
-                for a in range(i - 1, i + 1):
-                    for b in range(j - 1, j + 1):
-                        for c in range(k - 1, k + 1):
-                            if field[a, b, c] < 0:
-                                inside += 1
-                mask[i, j, k] = 0 < inside < 8
-    return mask
-
-
-@njit(cache=True)
-def _signed_volume6(vertices, faces):
-    """Six times the signed volume enclosed by a triangle mesh."""
-    total = 0.0
-    for t in range(faces.shape[0]):
-        a, b, c = vertices[faces[t, 0]], vertices[faces[t, 1]], vertices[faces[t, 2]]
-        total += (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
-                  + a[2] * (b[0] * c[1] - b[1] * c[0]))
-    return total
-
-
 def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid, overwrite: bool = False):
     """Zero level set of a field as an outward-oriented mesh in world millimetres.
 
@@ -553,8 +500,6 @@ def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid, overwrite: bool = Fa
     RuntimeError
         When the field has no zero crossing.
     """
-    from skimage.measure import marching_cubes
-
     h = grid.voxel_size
     snap = np.float32(NODE_SNAP_VOXELS * h)
     field = np.asarray(field, dtype=np.float32)
@@ -562,12 +507,6 @@ def marching_cubes_mesh(field: np.ndarray, grid: VoxelGrid, overwrite: bool = Fa
     inside = _snap_near_zero(field.reshape(-1), snap, snapped.reshape(-1))
     if inside == 0 or inside == field.size:
         raise RuntimeError("No surface found: the offset field does not change sign on the grid")
-    verts, faces, _, _ = marching_cubes(snapped, level=0.0, spacing=(h, h, h), gradient_direction="ascent",
-                                        method="lewiner", allow_degenerate=False, mask=crossing_cells(snapped))
+    vertices, faces = marching_cubes(snapped, grid.origin_array, h)
     del snapped
-    vertices = verts.astype(np.float64) + grid.origin_array
-    faces = faces.astype(np.int64)
-    # orientation from the enclosed volume rather than from how scikit-image winds its triangles
-    if _signed_volume6(vertices, faces) < 0:
-        faces = np.ascontiguousarray(faces[:, ::-1])
     return vertices, faces
