@@ -24,6 +24,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 import traceback
 
 import FreeCAD
@@ -31,6 +32,8 @@ import FreeCADGui
 
 SCREEN = (1280, 1024)
 PROPERTY_PICTURE_WIDTH = 380
+PROPERTY_VIEW_WAIT_S = 10.0
+"""How long the property view may take to show the selected feature's rows (s)."""
 PANEL_PICTURE_HEIGHT = 760
 CONTROL_PICTURE = "control_flat_lines.png"
 """Combo View width (px) for the property view's picture."""
@@ -282,6 +285,13 @@ def _check(result: dict) -> None:
         tree.header().resizeSection(0, PROPERTY_PICTURE_WIDTH // 2)
         _settle()
     rows = _property_rows(tree) if tree is not None else {}
+    # why: the property editor fills its model from the selection on a later event round, which a loaded
+    # machine can delay past one _settle; wait for the feature's rows rather than read an empty view
+    deadline = time.monotonic() + PROPERTY_VIEW_WAIT_S
+    while tree is not None and "Voxel Size" not in rows and time.monotonic() < deadline:
+        _settle()
+        time.sleep(0.05)
+        rows = _property_rows(tree)
     result["property_view"] = {name: rows.get(name) for name in ("Voxel Size", "Max Memory Gb", "Min Offset",
                                                                  "Max Offset", "Max Error", "Inner Offset",
                                                                  "Linear Deflection", "Resolution")}
