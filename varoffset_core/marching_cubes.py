@@ -265,18 +265,10 @@ def _list_tested_cells(field, tested_cases, tested_rows, tested_start, cells):
 
 @njit(cache=True)
 def _edge_vertex(field, vertex_start, i, j, k, axis):
-    """Number of the vertex on the cut edge from node (i, j, k) along ``axis``, as ``_number_row`` gives it."""
-    nx, ny, nz = field.shape
-    n = vertex_start[i, j]
-    for kk in range(k + 1):
-        inside = field[i, j, kk] < 0
-        for a in range(3):
-            if kk == k and a == axis:
-                return n
-            ni, nj, nk = i + (a == 0), j + (a == 1), kk + (a == 2)
-            if ni < nx and nj < ny and nk < nz and (field[ni, nj, nk] < 0) != inside:
-                n += 1
-    return -1
+    """Number of the vertex on the cut edge from node (i, j, k) along ``axis``, as ``_write_mesh`` numbers its row."""
+    ids = np.empty((field.shape[2], 3), np.int64)
+    _number_row(field, i, j, vertex_start[i, j], ids, False, np.empty((0, 3)), np.zeros(3), 1.0)
+    return ids[k, axis]
 
 
 def _tested_cells_mesh(field, cells, vertex_start, first_vertex):
