@@ -75,34 +75,65 @@ def _envelope(pos, val, lab, m, n, out_val, out_lab, vtx, z):
         out_lab[x] = lab[v]
 
 
+LINE_BLOCK = 16
+"""Lines a pass gathers at once: along x and y a line's nodes lie a plane or a row apart, while neighbouring
+lines' nodes lie side by side, so 16 lines read and write whole cache lines (64 bytes of int32 or float32)
+where one line alone would use 4 bytes of each."""
+
+
 @njit(cache=True, parallel=True)
-def _grid_pass(values, labels):
-    """Transform along the last axis of (a, b, n) arrays, in place."""
+def _grid_pass(values, labels, lines_contiguous):
+    """Transform along the last axis of (a, b, n) arrays, in place.
+
+    Lines (i, j .. j + LINE_BLOCK - 1, :) are gathered into a block and transformed there. With
+    ``lines_contiguous`` (the last axis has unit stride) a block is read line by line, otherwise node by
+    node across its lines (then the second axis has unit stride, and each node of the block is one run).
+    """
     na, nb, n = values.shape
-    for i in prange(na):
+    n_blocks = (nb + LINE_BLOCK - 1) // LINE_BLOCK
+    for task in prange(na * n_blocks):
+        i = task // n_blocks
+        j0 = (task % n_blocks) * LINE_BLOCK
+        lines = min(LINE_BLOCK, nb - j0)
+        block_val = np.empty((LINE_BLOCK, n))
+        block_lab = np.empty((LINE_BLOCK, n), np.int64)
         pos = np.empty(n)
         val = np.empty(n)
         lab = np.empty(n, np.int64)
-        out_val = np.empty(n)
-        out_lab = np.empty(n, np.int64)
         vtx = np.empty(n, np.int64)
         z = np.empty(n + 1)
-        for j in range(nb):
+        if lines_contiguous:
+            for b in range(lines):
+                for x in range(n):
+                    block_val[b, x] = values[i, j0 + b, x]
+                    block_lab[b, x] = labels[i, j0 + b, x]
+        else:
+            for x in range(n):
+                for b in range(lines):
+                    block_val[b, x] = values[i, j0 + b, x]
+                    block_lab[b, x] = labels[i, j0 + b, x]
+        for b in range(lines):
             # only the nodes that carry a parabola enter the stack; a line with none keeps its inf
             m = 0
             for x in range(n):
-                f = values[i, j, x]
+                f = block_val[b, x]
                 if f < np.inf:
                     pos[m] = x
                     val[m] = f
-                    lab[m] = labels[i, j, x]
+                    lab[m] = block_lab[b, x]
                     m += 1
-            if m == 0:
-                continue
-            _envelope(pos, val, lab, m, n, out_val, out_lab, vtx, z)
+            if m > 0:
+                _envelope(pos, val, lab, m, n, block_val[b], block_lab[b], vtx, z)
+        if lines_contiguous:
+            for b in range(lines):
+                for x in range(n):
+                    values[i, j0 + b, x] = block_val[b, x]
+                    labels[i, j0 + b, x] = block_lab[b, x]
+        else:
             for x in range(n):
-                values[i, j, x] = out_val[x]
-                labels[i, j, x] = out_lab[x]
+                for b in range(lines):
+                    values[i, j0 + b, x] = block_val[b, x]
+                    labels[i, j0 + b, x] = block_lab[b, x]
 
 
 def transform_axis(values: np.ndarray, labels: np.ndarray, axis: int) -> None:
@@ -118,7 +149,8 @@ def transform_axis(values: np.ndarray, labels: np.ndarray, axis: int) -> None:
     """
     # a view with ``axis`` last, which ``_grid_pass`` transforms along; no copy
     order = [a for a in range(3) if a != axis] + [axis]
-    _grid_pass(values.transpose(order), labels.transpose(order))
+    view_values, view_labels = values.transpose(order), labels.transpose(order)
+    _grid_pass(view_values, view_labels, view_values.strides[2] == view_values.itemsize)
 
 
 @njit(cache=True, parallel=True)
@@ -295,41 +327,68 @@ def _power_at(centres, heights, lab, a, b, c):
 
 @njit(cache=True, parallel=True)
 def _label_grid_pass(labels, centres, heights, axis):
-    """Transform along ``axis`` of (nx, ny, nz) labels, in place, the values recomputed from the labels."""
+    """Transform along ``axis`` of (nx, ny, nz) labels, in place, the values recomputed from the labels.
+
+    Lines are taken LINE_BLOCK at a time, neighbours along the other axis of highest index, and gathered
+    node by node across the block for the passes along x and y (where those neighbours lie side by side),
+    line by line along z.
+    """
     shape = labels.shape
     n = shape[axis]
     o0 = 1 if axis == 0 else 0
     o1 = 1 if axis == 2 else 2
     na, nb = shape[o0], shape[o1]
-    lines = na * nb
-    n_blocks = min(lines, 256)
-    for block in prange(n_blocks):
+    n_blocks = (nb + LINE_BLOCK - 1) // LINE_BLOCK
+    by_line = axis == 2
+    for task in prange(na * n_blocks):
+        b0 = (task % n_blocks) * LINE_BLOCK
+        lines = min(LINE_BLOCK, nb - b0)
         idx = np.empty(3, np.int64)
+        idx[o0] = task // n_blocks
+        block = np.empty((LINE_BLOCK, n), np.int64)
         pos = np.empty(n)
         val = np.empty(n)
         lab = np.empty(n, np.int64)
         out_val = np.empty(n)
-        out_lab = np.empty(n, np.int64)
         vtx = np.empty(n, np.int64)
         z = np.empty(n + 1)
-        for line in range(block * lines // n_blocks, (block + 1) * lines // n_blocks):
-            idx[o0] = line // nb
-            idx[o1] = line % nb
-            m = 0
+        if by_line:
+            for b in range(lines):
+                idx[o1] = b0 + b
+                for x in range(n):
+                    idx[axis] = x
+                    block[b, x] = labels[idx[0], idx[1], idx[2]]
+        else:
             for x in range(n):
                 idx[axis] = x
-                k = labels[idx[0], idx[1], idx[2]]
+                for b in range(lines):
+                    idx[o1] = b0 + b
+                    block[b, x] = labels[idx[0], idx[1], idx[2]]
+        for b in range(lines):
+            idx[o1] = b0 + b
+            m = 0
+            for x in range(n):
+                k = block[b, x]
                 if k >= 0:
+                    idx[axis] = x
                     pos[m] = x
                     val[m] = _power_at(centres, heights, k, idx[0], idx[1], idx[2])
                     lab[m] = k
                     m += 1
-            if m == 0:
-                continue
-            _envelope(pos, val, lab, m, n, out_val, out_lab, vtx, z)
+            if m > 0:
+                _envelope(pos, val, lab, m, n, out_val, block[b], vtx, z)
+        if by_line:
+            for b in range(lines):
+                idx[o1] = b0 + b
+                for x in range(n):
+                    idx[axis] = x
+                    labels[idx[0], idx[1], idx[2]] = block[b, x]
+        else:
             for x in range(n):
                 idx[axis] = x
-                labels[idx[0], idx[1], idx[2]] = out_lab[x]
+                for b in range(lines):
+                    idx[o1] = b0 + b
+                    labels[idx[0], idx[1], idx[2]] = block[b, x]
 
 
 def label_transform_axis(labels: np.ndarray, centres: np.ndarray, heights: np.ndarray, axis: int) -> None:
