@@ -371,15 +371,19 @@ def face_neighbourhood(flat: np.ndarray, shape) -> np.ndarray:
     [0, 1, 3, 9]
     """
     flat = np.asarray(flat, dtype=np.int64)
-    ijk = np.stack(np.unravel_index(flat, shape), axis=1)
+    shape = tuple(int(s) for s in shape)
+    ijk = np.unravel_index(flat, shape)
+    strides = (shape[1] * shape[2], shape[2], 1)
     found = [flat]
     for axis in range(3):
-        for step in (-1, 1):
-            moved = ijk.copy()
-            moved[:, axis] += step
-            inside = (moved[:, axis] >= 0) & (moved[:, axis] < shape[axis])
-            found.append(np.ravel_multi_index(tuple(moved[inside].T), shape))
-    return np.unique(np.concatenate(found))
+        found.append(flat[ijk[axis] > 0] - strides[axis])
+        found.append(flat[ijk[axis] < shape[axis] - 1] + strides[axis])
+    # sorted ``flat`` (np.flatnonzero's) makes these seven sorted runs, which the stable sort (timsort)
+    # merges instead of sorting; np.unique's hashing was the slower by far on millions of nodes
+    every = np.sort(np.concatenate(found), kind="stable")
+    first = np.ones(every.size, bool)
+    np.not_equal(every[1:], every[:-1], out=first[1:])
+    return every[first]
 
 
 def _fill_trapped(field, slit, trapped, keys, stored, slit_value) -> int:
