@@ -147,28 +147,43 @@ def _ridge_outside(sdf, h, threshold, out):
                 out[i, j, k] = found
 
 
+@njit(cache=True, inline="always")
+def _combine_row(out, row, erode):
+    """``out`` |= ``row`` (a dilation) or ``out`` &= ``row`` (an erosion), over uint8 rows."""
+    if erode:
+        for k in range(out.shape[0]):
+            out[k] &= row[k]
+    else:
+        for k in range(out.shape[0]):
+            out[k] |= row[k]
+
+
 @njit(cache=True, parallel=True)
 def _grow6(src, dst, erode):
-    """One step of 6-connected dilation (or, with ``erode``, erosion with everything beyond the border set)."""
+    """One step of 6-connected dilation (or, with ``erode``, erosion with everything beyond the border set).
+
+    ``src`` and ``dst`` are (nx, ny, nz) uint8 of 0 and 1. Each row of ``dst`` is the or (the and) of the
+    row and its six neighbours' rows, whole rows at a time, which vectorises. Beyond the border counts as
+    unset for a dilation and as set for an erosion (ndimage's border_value=1), so neighbours there are
+    left out: an erosion never eats in from the border.
+    """
     nx, ny, nz = src.shape
     for i in prange(nx):
         for j in range(ny):
-            for k in range(nz):
-                v = src[i, j, k]
-                if v != erode:
-                    dst[i, j, k] = v
-                    continue
-                flip = False
-                for di, dj, dk in ((-1, 0, 0), (1, 0, 0), (0, -1, 0), (0, 1, 0), (0, 0, -1), (0, 0, 1)):
-                    a, b, c = i + di, j + dj, k + dk
-                    # beyond the border counts as unset for a dilation and as set for an erosion
-                    # (ndimage's border_value=1), so an erosion never eats in from the border
-                    if a < 0 or b < 0 or c < 0 or a >= nx or b >= ny or c >= nz:
-                        continue
-                    if src[a, b, c] != erode:
-                        flip = True
-                        break
-                dst[i, j, k] = (not v) if flip else v
+            out = dst[i, j]
+            row = src[i, j]
+            out[:] = row
+            if nz > 1:
+                _combine_row(out[1:], row[:-1], erode)
+                _combine_row(out[:-1], row[1:], erode)
+            if i > 0:
+                _combine_row(out, src[i - 1, j], erode)
+            if i < nx - 1:
+                _combine_row(out, src[i + 1, j], erode)
+            if j > 0:
+                _combine_row(out, src[i, j - 1], erode)
+            if j < ny - 1:
+                _combine_row(out, src[i, j + 1], erode)
 
 
 def close_cross(mask: np.ndarray, iterations: int) -> np.ndarray:
@@ -192,13 +207,13 @@ def close_cross(mask: np.ndarray, iterations: int) -> np.ndarray:
     >>> bool(close_cross(m, 1)[3, 3, 0])
     True
     """
-    src = np.ascontiguousarray(mask, dtype=bool).copy()
+    src = np.ascontiguousarray(mask, dtype=bool).copy().view(np.uint8)
     dst = np.empty_like(src)
     for erode in (False, True):
         for _ in range(iterations):
             _grow6(src, dst, erode)
             src, dst = dst, src
-    return src
+    return src.view(bool)
 
 
 def _bounding_slices(mask: np.ndarray, margin: int):
