@@ -69,16 +69,20 @@ def _dense_union(grid, samples, radii):
     return np.linalg.norm(nodes - samples.points[labels], axis=3) - radii[labels], values
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_label_only_sphere_union_matches_the_dense_transform(seed):
+@pytest.mark.parametrize("seed, shape", [(0, (21, 17, 15)), (1, (21, 17, 15)), (2, (21, 17, 15)),
+                                         (3, (15, 13, 41))])
+def test_label_only_sphere_union_matches_the_dense_transform(seed, shape):
+    # 15 and 41 z planes: the y- and z-line groups go in two and in six slabs (the last one shorter)
     rng = np.random.default_rng(seed)
-    grid = VoxelGrid(origin=(-1.0, 0.5, 0.0), voxel_size=0.5, shape=(21, 17, 15))
+    grid = VoxelGrid(origin=(-1.0, 0.5, 0.0), voxel_size=0.5, shape=shape)
     n = 80
     axis = rng.integers(0, 3, n).astype(np.int8)
     line = np.stack([rng.integers(2, 14, n), rng.integers(2, 14, n)], axis=1)
     points = np.empty((n, 3))
     for k in range(n):
         others = [a for a in range(3) if a != axis[k]]
+        # a line inside the grid (clipping changes nothing on the 21 x 17 x 15 grid)
+        line[k] = np.minimum(line[k], np.array(shape)[others] - 2)
         points[k, others] = grid.origin_array[others] + 0.5 * line[k]
         points[k, axis[k]] = grid.origin[axis[k]] + rng.uniform(1, 6.5)
     radii = rng.uniform(0.6, 2.5, n)

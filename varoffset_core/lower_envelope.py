@@ -15,17 +15,25 @@ enter exactly. All quantities here are in voxel units.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _envelope(pos, val, lab, m, n, out_val, out_lab, vtx, z):
-    """Lower envelope of ``m`` parabolas (sorted ``pos``) sampled at nodes 0..n-1.
+    """Lower envelope of ``m`` parabolas (sorted ``pos``) sampled at nodes 0..n-1 (see ``_envelope_span``)."""
+    _envelope_span(pos, val, lab, m, 0, n, out_val, out_lab, vtx, z)
+
+
+@njit(cache=True)
+def _envelope_span(pos, val, lab, m, first, n, out_val, out_lab, vtx, z):
+    """Lower envelope of ``m`` parabolas (sorted ``pos``) sampled at nodes first..first + n - 1.
 
     Felzenszwalb & Huttenlocher's stack: ``vtx[0..k]`` are the parabolas of the envelope so far, left to
     right, and parabola ``vtx[j]`` is lowest between ``z[j]`` and ``z[j + 1]``. Writes ``out_val`` and
-    ``out_lab`` (n,); inf and -1 everywhere if ``m`` is 0.
+    ``out_lab`` (n,), node ``first + t`` at ``t``; inf and -1 everywhere if ``m`` is 0.
     """
     k = -1
     for q in range(m):
@@ -60,19 +68,20 @@ def _envelope(pos, val, lab, m, n, out_val, out_lab, vtx, z):
             z[0] = -np.inf
             z[1] = np.inf
     if k < 0:
-        for x in range(n):
-            out_val[x] = np.inf
-            out_lab[x] = -1
+        for t in range(n):
+            out_val[t] = np.inf
+            out_lab[t] = -1
         return
     # one sweep over the nodes: intervals and nodes both increase
     j = 0
-    for x in range(n):
+    for t in range(n):
+        x = first + t
         while z[j + 1] < x:
             j += 1
         v = vtx[j]
         d = x - pos[v]
-        out_val[x] = d * d + val[v]
-        out_lab[x] = lab[v]
+        out_val[t] = d * d + val[v]
+        out_lab[t] = lab[v]
 
 
 LINE_BLOCK = 16
@@ -326,11 +335,12 @@ def _power_at(centres, heights, lab, a, b, c):
 
 
 @njit(cache=True, parallel=True)
-def _label_grid_pass(labels, centres, heights, axis):
+def _label_grid_pass(labels, centres, heights, axis, shift):
     """Transform along ``axis`` of (nx, ny, nz) labels, in place, the values recomputed from the labels.
 
-    Lines are taken LINE_BLOCK at a time, neighbours along the other axis of highest index, and gathered
-    node by node across the block for the passes along x and y (where those neighbours lie side by side),
+    Node (a, b, c) of ``labels`` is node (a, b, c) + ``shift`` of the grid the centres refer to. Lines
+    are taken LINE_BLOCK at a time, neighbours along the other axis of highest index, and gathered node
+    by node across the block for the passes along x and y (where those neighbours lie side by side),
     line by line along z.
     """
     shape = labels.shape
@@ -372,7 +382,8 @@ def _label_grid_pass(labels, centres, heights, axis):
                 if k >= 0:
                     idx[axis] = x
                     pos[m] = x
-                    val[m] = _power_at(centres, heights, k, idx[0], idx[1], idx[2])
+                    val[m] = _power_at(centres, heights, k, idx[0] + shift[0], idx[1] + shift[1],
+                                       idx[2] + shift[2])
                     lab[m] = k
                     m += 1
             if m > 0:
@@ -391,7 +402,8 @@ def _label_grid_pass(labels, centres, heights, axis):
                     labels[idx[0], idx[1], idx[2]] = block[b, x]
 
 
-def label_transform_axis(labels: np.ndarray, centres: np.ndarray, heights: np.ndarray, axis: int) -> None:
+def label_transform_axis(labels: np.ndarray, centres: np.ndarray, heights: np.ndarray, axis: int,
+                         shift=(0, 0, 0)) -> None:
     """One separable pass of a sphere set's power transform along ``axis``, on labels alone, in place.
 
     Parameters
@@ -404,6 +416,8 @@ def label_transform_axis(labels: np.ndarray, centres: np.ndarray, heights: np.nd
     heights : (N,) float64
         ``-r²`` in voxel units².
     axis : {0, 1, 2}
+    shift : (3,) int
+        Node indices of ``labels[0, 0, 0]`` in the grid of ``centres`` (for a slab of it).
 
     Examples
     --------
@@ -413,12 +427,12 @@ def label_transform_axis(labels: np.ndarray, centres: np.ndarray, heights: np.nd
     array([0, 0, 0, 0, 1], dtype=int32)
     """
     _label_grid_pass(labels, np.ascontiguousarray(centres, dtype=np.float64),
-                     np.ascontiguousarray(heights, dtype=np.float64), int(axis))
+                     np.ascontiguousarray(heights, dtype=np.float64), int(axis), np.asarray(shift, dtype=np.int64))
 
 
 @njit(cache=True, parallel=True)
-def _line_labels(line_a, line_b, pos, val, lab, starts, n, labels):
-    """``_line_pass`` keeping the labels only."""
+def _line_labels(line_a, line_b, pos, val, lab, starts, first, n, labels):
+    """``_line_pass`` keeping the labels only, of nodes first..first + n - 1 of each line."""
     for s in prange(starts.shape[0] - 1):
         lo = starts[s]
         hi = starts[s + 1]
@@ -427,7 +441,7 @@ def _line_labels(line_a, line_b, pos, val, lab, starts, n, labels):
         out_lab = np.empty(n, np.int64)
         vtx = np.empty(m, np.int64)
         z = np.empty(m + 1)
-        _envelope(pos[lo:hi], val[lo:hi], lab[lo:hi], m, n, out_val, out_lab, vtx, z)
+        _envelope_span(pos[lo:hi], val[lo:hi], lab[lo:hi], m, first, n, out_val, out_lab, vtx, z)
         a = line_a[lo]
         b = line_b[lo]
         for x in range(n):
@@ -440,75 +454,107 @@ def _fill_labels(labels):
         labels[f] = -1
 
 
-def sphere_labels_on_lines(shape, axis: int, line_index, centres, heights, labels, out=None) -> np.ndarray:
-    """First pass, labels only, for spheres whose centres lie on grid lines along ``axis``, between nodes.
+class LineSpheres(NamedTuple):
+    """Spheres whose centres lie on grid lines along ``axis``, sorted by line, then along it.
+
+    Attributes
+    ----------
+    axis : int
+    line : (m, 2) int64
+        Node indices of each sphere's line along the two other axes, in increasing axis order.
+    centres : (m,) float64
+        Centre positions along ``axis``, voxel units.
+    heights : (m,) float64
+        ``-r²``, voxel units².
+    labels : (m,) int64
+        The spheres' labels (rows of the ``centres`` array the later passes take).
+    """
+
+    axis: int
+    line: np.ndarray
+    centres: np.ndarray
+    heights: np.ndarray
+    labels: np.ndarray
+
+
+def line_spheres(axis: int, line_index, centres, heights, labels) -> LineSpheres:
+    """The spheres on lines along ``axis`` (arguments as ``LineSpheres``' attributes), sorted once."""
+    line_index = np.asarray(line_index, dtype=np.int64).reshape(-1, 2)
+    # by line, then by position along it, as ``_envelope`` needs them; each line is one run
+    order = np.lexsort((np.asarray(centres), line_index[:, 1], line_index[:, 0]))
+    return LineSpheres(int(axis), np.ascontiguousarray(line_index[order]),
+                       np.ascontiguousarray(np.asarray(centres, dtype=np.float64)[order]),
+                       np.ascontiguousarray(np.asarray(heights, dtype=np.float64)[order]),
+                       np.ascontiguousarray(np.asarray(labels, dtype=np.int64)[order]))
+
+
+def fill_sphere_labels(spheres: LineSpheres, out: np.ndarray, corner=(0, 0, 0)) -> np.ndarray:
+    """First pass, labels only, of ``spheres`` into ``out``, which holds the nodes from ``corner`` on.
 
     Parameters
     ----------
-    shape : (3,) int
-    axis : {0, 1, 2}
-    line_index : (m, 2) int
-        Node indices of each sphere's line along the two other axes, in increasing axis order.
-    centres : (m,) float
-        Centre positions along ``axis``, voxel units.
-    heights : (m,) float
-        ``-r²``, voxel units².
-    labels : (m,) int
-        The spheres' labels (rows of the ``centres`` array the later passes take).
-    out : (nx, ny, nz) C-ordered int32, optional
-        Buffer to fill instead of allocating.
+    spheres : LineSpheres
+    out : (ax, ay, az) C-ordered int32
+        Overwritten: the sphere of least power on lines that hold spheres, -1 elsewhere.
+    corner : (3,) int
+        Node indices in the whole grid of ``out[0, 0, 0]`` (a slab of the grid); spheres on lines
+        outside ``out`` are left out.
 
     Returns
     -------
-    (nx, ny, nz) C-ordered int32
-        The sphere of least power on lines that hold spheres, -1 elsewhere: the
-        labels of ``parabolas_on_lines``.
+    out
     """
-    shape = tuple(int(s) for s in shape)
-    if out is None:
-        out = np.empty(shape, np.int32)
-    elif not (out.flags.c_contiguous and out.shape == shape and out.dtype == np.int32):
-        raise ValueError(f"out must be a C-ordered int32 array of shape {shape}")
-    _fill_labels(out.reshape(-1))
+    if not (out.flags.c_contiguous and out.ndim == 3 and out.dtype == np.int32):
+        raise ValueError("out must be a C-ordered 3-d int32 array")
+    axis = spheres.axis
     others = [a for a in range(3) if a != axis]
-    view = out.transpose(others + [axis])
-    line_index = np.asarray(line_index, dtype=np.int64).reshape(-1, 2)
-    if line_index.shape[0]:
-        key = line_index[:, 0] * shape[others[1]] + line_index[:, 1]
-        order = np.lexsort((np.asarray(centres), key))
-        key = key[order]
-        starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1], True])
-        _line_labels(line_index[order, 0], line_index[order, 1],
-                     np.ascontiguousarray(np.asarray(centres, dtype=np.float64)[order]),
-                     np.ascontiguousarray(np.asarray(heights, dtype=np.float64)[order]),
-                     np.ascontiguousarray(np.asarray(labels, dtype=np.int64)[order]),
-                     starts.astype(np.int64), shape[axis], view)
+    _fill_labels(out.reshape(-1))
+    line = spheres.line - np.array([corner[others[0]], corner[others[1]]], dtype=np.int64)
+    within = ((line[:, 0] >= 0) & (line[:, 0] < out.shape[others[0]])
+              & (line[:, 1] >= 0) & (line[:, 1] < out.shape[others[1]]))
+    if not within.any():
+        return out
+    if not within.all():
+        line = line[within]
+        centres, heights, labels = spheres.centres[within], spheres.heights[within], spheres.labels[within]
+    else:
+        centres, heights, labels = spheres.centres, spheres.heights, spheres.labels
+    key = line[:, 0] * out.shape[others[1]] + line[:, 1]
+    starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1], True])
+    _line_labels(np.ascontiguousarray(line[:, 0]), np.ascontiguousarray(line[:, 1]), centres, heights, labels,
+                 starts.astype(np.int64), int(corner[axis]), out.shape[axis], out.transpose(others + [axis]))
     return out
 
 
 @njit(cache=True, parallel=True)
-def _merge_labels(labels, other, centres, heights):
+def _merge_labels(labels, other, centres, heights, shift):
     nx, ny, nz = labels.shape
     for i in prange(nx):
+        gi = i + shift[0]
         for j in range(ny):
+            gj = j + shift[1]
             for k in range(nz):
                 b = other[i, j, k]
                 if b < 0:
                     continue
                 a = labels[i, j, k]
-                if a < 0 or _power_at(centres, heights, b, i, j, k) < _power_at(centres, heights, a, i, j, k):
+                gk = k + shift[2]
+                if a < 0 or _power_at(centres, heights, b, gi, gj, gk) < _power_at(centres, heights, a, gi, gj, gk):
                     labels[i, j, k] = b
 
 
-def minimum_label_into(labels: np.ndarray, other: np.ndarray, centres: np.ndarray, heights: np.ndarray) -> None:
+def minimum_label_into(labels: np.ndarray, other: np.ndarray, centres: np.ndarray, heights: np.ndarray,
+                       shift=(0, 0, 0)) -> None:
     """Where sphere ``other`` has less power than sphere ``labels`` at a node, take it (in place).
 
     Parameters
     ----------
     labels, other : (nx, ny, nz) int32
-        -1 where no sphere.
+        -1 where no sphere; ``labels`` may be a view (a slab of a larger grid).
     centres : (N, 3) float64, voxel units
     heights : (N,) float64, voxel units²
+    shift : (3,) int
+        Node indices of ``labels[0, 0, 0]`` in the grid of ``centres``.
     """
     _merge_labels(labels, other, np.ascontiguousarray(centres, dtype=np.float64),
-                  np.ascontiguousarray(heights, dtype=np.float64))
+                  np.ascontiguousarray(heights, dtype=np.float64), np.asarray(shift, dtype=np.int64))

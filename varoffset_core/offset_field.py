@@ -19,8 +19,14 @@ import numpy as np
 from numba import njit, prange
 
 from .grid import VoxelGrid
-from .lower_envelope import label_transform_axis, minimum_label_into, sphere_labels_on_lines
+from .lower_envelope import fill_sphere_labels, label_transform_axis, line_spheres, minimum_label_into
 from .progress import report
+
+
+SLABS = 16
+"""Slabs of z planes the y- and z-line groups are computed in: their work grid is 1/16 of the grid."""
+MIN_SLAB_PLANES = 8
+"""Planes a slab has at least, so that small grids are not cut into slivers."""
 
 
 @njit(cache=True, parallel=True)
@@ -89,27 +95,36 @@ def sphere_union_field(grid: VoxelGrid, samples, radii, progress=None) -> np.nda
         centres[sel, others[0]] = line[sel, 0]
         centres[sel, others[1]] = line[sel, 1]
 
-    def first_pass(axis, out=None):
+    def spheres(axis):
         sel = samples.axis == axis
-        return sphere_labels_on_lines(shape, axis, line[sel], centres[sel, axis], heights[sel], np.flatnonzero(sel),
-                                      out=out)
+        return line_spheres(axis, line[sel], centres[sel, axis], heights[sel], np.flatnonzero(sel))
 
     # A minimum over spheres splits into minima over groups, and each group needs one pass per axis, its
     # first along its samples' lines. The samples on x-lines (x, then y) and on y-lines (y, then x) are
     # merged once both have covered x and y and share the z pass; those on z-lines take z, x, y alone.
-    # Only labels are kept (two grids of int32): the power at a node is that of its labelled sphere.
-    labels = first_pass(0)
+    # Only labels are kept: the power at a node is that of its labelled sphere. The y- and z-line groups
+    # never need a whole grid of their own: their passes along x and y stay within planes of constant z,
+    # and the z-lines' first pass can be evaluated on any range of z, so they are computed slab by slab
+    # of z planes and merged into the one grid of labels.
+    nx, ny, nz = shape
+    labels = fill_sphere_labels(spheres(0), np.empty(shape, np.int32))
     label_transform_axis(labels, centres, heights, 1)
-    other = first_pass(1)
-    label_transform_axis(other, centres, heights, 0)
-    minimum_label_into(labels, other, centres, heights)
+    planes = max(MIN_SLAB_PLANES, -(-nz // SLABS))
+    work = np.empty(nx * ny * min(planes, nz), np.int32)
+
+    def merge_slabs(group, axes):
+        for z0 in range(0, nz, planes):
+            slab = work[:nx * ny * min(planes, nz - z0)].reshape(nx, ny, -1)
+            fill_sphere_labels(group, slab, corner=(0, 0, z0))
+            for axis in axes:
+                label_transform_axis(slab, centres, heights, axis, shift=(0, 0, z0))
+            minimum_label_into(labels[:, :, z0:z0 + slab.shape[2]], slab, centres, heights, shift=(0, 0, z0))
+
+    merge_slabs(spheres(1), (0,))
     report(progress, "offset_field", 0.4)
-    other = first_pass(2, out=other)
-    label_transform_axis(other, centres, heights, 0)
-    label_transform_axis(other, centres, heights, 1)
     label_transform_axis(labels, centres, heights, 2)
-    minimum_label_into(labels, other, centres, heights)
-    del other
+    merge_slabs(spheres(2), (0, 1))
+    del work
     report(progress, "offset_field", 0.8)
     field = _sphere_distance_over_labels(labels, np.ascontiguousarray(samples.points), radii, grid.origin_array, h,
                                          np.asarray(shape, dtype=np.int64))
