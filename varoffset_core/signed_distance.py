@@ -17,8 +17,7 @@ Three steps:
 3. **Propagation**: outside the band, the distance to the closest point of the
    nearest band node, found by an exact Euclidean distance transform of the
    band, then refined by three sweeps in which each node takes the closest of its
-   26 neighbours' triangles (Danielsson-style vector propagation; after the first
-   sweep a node tries only the triangles its neighbours took in the last one), so
+   26 neighbours' triangles (Danielsson-style vector propagation), so
    the distance is accurate to a small fraction of a voxel far from the part
    too — the Laplacian of the medial axis stage needs that.
 """
@@ -413,10 +412,9 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     del work
     active_rows = np.ones(grid.shape[:2], bool)
     changed_rows = np.empty_like(active_rows)
-    for sweep in range(REFINE_SWEEPS):
-        # the first sweep tries every neighbour's triangle, the later ones only those the sweep before changed
+    for _ in range(REFINE_SWEEPS):
         refine_sweep(tri_grid, sdf, tris, grid.origin_array, h, shape, float(refine_limit), active_rows,
-                     changed_rows, every_neighbour=sweep == 0)
+                     changed_rows)
         # a change reaches only the rows next to it in one sweep
         active_rows = grow_rows(changed_rows)
         if not active_rows.any():
@@ -531,41 +529,27 @@ def _plane_row(which, below, here, above, start, nz):
     return here[start:start + nz]
 
 
-ROUNDING_MARGIN = 1e-6
-"""Relative margin on a squared distance within which its float32 rounding (2.4e-7) could decide a comparison."""
-CHANGED_FLAG = np.int32(-(2 ** 31))
-"""Set on a node's triangle id (the sign bit of int32) when the node took another triangle in the last sweep."""
-TRIANGLE_BITS = np.int32(2 ** 31 - 1)
-"""Mask of a triangle id without ``CHANGED_FLAG``."""
-
-
 @njit(cache=True)
 def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, active_rows, changed_rows,
-                  tri_out, dist_out, every_neighbour):
+                  tri_out, dist_out):
     """One Jacobi sweep's new values of plane ``i`` into ``tri_out`` and ``dist_out`` ((ny * nz,) each).
 
     ``below``, ``here`` and ``above`` ((ny * nz,) int32) are the triangles of planes i - 1, i and i + 1 as
-    the previous sweep left them (any array where a plane is outside the grid), each id with
-    ``CHANGED_FLAG`` where that sweep changed it; ``dist`` ((n,) float32, mm) holds plane i's previous
-    distances at their flat indices. A node takes a neighbour's triangle (26-neighbourhood) when that one
-    is strictly closer. With ``every_neighbour`` false only the neighbours flagged as changed are tried: a
-    node already holds the closest of its neighbours' other triangles, which it tried in the previous
-    sweep, so the sweep gives what trying them all would. Nodes farther than ``limit`` (mm) keep theirs,
-    and so do the (i, j) rows not marked in ``active_rows`` ((nx, ny) bool: rows next to a change of the
-    previous sweep, where nothing else can change; their output rows are left unwritten). ``changed_rows[i, j]`` is set where a node of the row took another
-    triangle, and the output ids carry ``CHANGED_FLAG`` there. Within a row, the nodes with a neighbour
-    to try are found first, by whole-row comparisons (xor of triangle ids, which vectorises); only those
-    compute distances, once per distinct neighbouring triangle.
+    the previous sweep left them (any array where a plane is outside the grid); ``dist`` ((n,) float32, mm)
+    holds plane i's previous distances at their flat indices. A node takes a neighbour's triangle
+    (26-neighbourhood) when that one is closer. Nodes farther than ``limit`` (mm) keep theirs, and so do the
+    (i, j) rows not marked in ``active_rows`` ((nx, ny) bool: rows next to a change of the previous sweep,
+    where nothing else can change; their output rows are left unwritten). ``changed_rows[i, j]`` is set
+    where a node of the row took another triangle. Within a row, the nodes whose 26 neighbours all carry
+    their own triangle are found first, by whole-row comparisons (xor of triangle ids, which vectorises);
+    only the others compute distances, once per distinct neighbouring triangle.
     """
     nx, ny, nz = shape[0], shape[1], shape[2]
     px = origin[0] + h * i
     differs = np.empty(nz, here.dtype)
-    own = np.empty(nz, here.dtype)
     seen = np.empty(27, here.dtype)
     which = np.empty(9, np.int64)
     starts = np.empty(9, np.int64)
-    # every id's sign bit is set (x >> 31 is -1) where it changed; or-ed with -1 every neighbour counts
-    try_all = here.dtype.type(-1 if every_neighbour else 0)
     for j in range(ny):
         changed_rows[i, j] = False
         if not active_rows[i, j]:
@@ -583,22 +567,17 @@ def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, ac
         out = j * nz
         row = i * ny * nz + out
         differs[:] = 0
-        own_flagged = here[out:out + nz]
-        for k in range(nz):
-            own[k] = own_flagged[k] & TRIANGLE_BITS
-        # differs[k] != 0 where some 26-neighbour of node k to be tried carries another triangle (own row
-        # included); three shifted whole-row passes, which vectorise, instead of 26 tests per node
+        own = here[out:out + nz]
+        # differs[k] != 0 where some 26-neighbour of node k carries another triangle (own row included);
+        # three shifted whole-row passes, which vectorise, instead of 26 tests per node
         for r in range(n_rows):
             other = _plane_row(which[r], below, here, above, starts[r], nz)
             for k in range(nz - 1):
-                x = other[k + 1]
-                differs[k] |= ((x & TRIANGLE_BITS) ^ own[k]) & ((x >> 31) | try_all)
+                differs[k] |= other[k + 1] ^ own[k]
             for k in range(nz):
-                x = other[k]
-                differs[k] |= ((x & TRIANGLE_BITS) ^ own[k]) & ((x >> 31) | try_all)
+                differs[k] |= other[k] ^ own[k]
             for k in range(1, nz):
-                x = other[k - 1]
-                differs[k] |= ((x & TRIANGLE_BITS) ^ own[k]) & ((x >> 31) | try_all)
+                differs[k] |= other[k - 1] ^ own[k]
         py = origin[1] + h * j
         for k in range(nz):
             best_tri = own[k]
@@ -606,17 +585,11 @@ def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, ac
             if differs[k] != 0 and best <= limit:
                 pz = origin[2] + h * k
                 best_sq = best * best
-                # best is rounded to float32: a candidate as close as that rounding is compared with the
-                # exact distance to the node's own triangle instead, so that a tie (the triangles around a
-                # shared corner) never moves the node to another triangle
-                exact = False
                 n_seen = 0
                 for r in range(n_rows):
                     other = _plane_row(which[r], below, here, above, starts[r], nz)
                     for kk in range(max(k - 1, 0), min(k + 2, nz)):
-                        if other[kk] >= 0 and not every_neighbour:
-                            continue
-                        cand = other[kk] & TRIANGLE_BITS
+                        cand = other[kk]
                         if cand == best_tri:
                             continue
                         # each distinct triangle once: neighbours mostly share a few
@@ -630,19 +603,13 @@ def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, ac
                         seen[n_seen] = cand
                         n_seen += 1
                         d = _triangle_distance_sq(px, py, pz, tris, cand)
-                        if not exact and abs(d - best_sq) <= ROUNDING_MARGIN * best_sq:
-                            best_sq = _triangle_distance_sq(px, py, pz, tris, best_tri)
-                            exact = True
                         if d < best_sq:
                             best_sq = d
                             best_tri = cand
-                            exact = True
                 best = np.sqrt(best_sq)
             if best_tri != own[k]:
                 changed_rows[i, j] = True
-                tri_out[out + k] = best_tri | CHANGED_FLAG
-            else:
-                tri_out[out + k] = best_tri
+            tri_out[out + k] = best_tri
             dist_out[out + k] = best
 
 
@@ -659,8 +626,7 @@ def _commit_plane(tri_grid, dist, i, ny, nz, active_rows, tri_out, dist_out):
 
 
 @njit(cache=True, parallel=True)
-def _refine_slabs(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows, bounds,
-                  every_neighbour):
+def _refine_slabs(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows, bounds):
     """``refine_sweep`` over the slabs of planes ``bounds[s]:bounds[s + 1]``, one slab per parallel task."""
     nx, ny, nz = shape[0], shape[1], shape[2]
     plane = ny * nz
@@ -687,7 +653,7 @@ def _refine_slabs(tri_grid, dist, tris, origin, h, shape, limit, active_rows, ch
                 active |= active_rows[i, j]
             if active:
                 _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, active_rows,
-                              changed_rows, ring_tri[i % 2], ring_dist[i % 2], every_neighbour)
+                              changed_rows, ring_tri[i % 2], ring_dist[i % 2])
             else:
                 changed_rows[i, :] = False
             # plane i - 1 is read by no later plane of this slab now: its new values go in
@@ -707,7 +673,7 @@ MIN_SLAB_PLANES = 4
 half a plane (2 bytes) per node on a machine with many threads."""
 
 
-def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows, every_neighbour=False):
+def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows):
     """One Jacobi sweep of ``_refine_plane`` over the grid, in place.
 
     Every node reads the previous sweep's values. The planes are cut into slabs swept in parallel; within
@@ -720,7 +686,7 @@ def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, cha
     Parameters
     ----------
     tri_grid : (nx * ny * nz,) int32
-        Triangle of every node, with ``CHANGED_FLAG`` where the previous sweep changed it; updated.
+        Triangle of every node; updated.
     dist : (nx * ny * nz,) float32, mm
         Its distance; updated.
     tris : (m, 3, 3) float64, mm
@@ -733,12 +699,9 @@ def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, cha
         Rows that may change.
     changed_rows : (nx, ny) bool
         Set to the rows where a node took another triangle.
-    every_neighbour : bool
-        Try every neighbour's triangle (the first sweep), not only those flagged as changed.
     """
     nx = int(shape[0])
     n_slabs = max(1, min(nx // MIN_SLAB_PLANES, SLABS_PER_THREAD * get_num_threads()))
     bounds = np.linspace(0, nx, n_slabs + 1).round().astype(np.int64)
     with parallel_chunksize(1):
-        _refine_slabs(tri_grid, dist, tris, origin, h, shape, float(limit), active_rows, changed_rows, bounds,
-                      bool(every_neighbour))
+        _refine_slabs(tri_grid, dist, tris, origin, h, shape, float(limit), active_rows, changed_rows, bounds)
