@@ -123,14 +123,53 @@ def test_in_place_refine_sweep_equals_a_sweep_into_a_second_grid():
         below = tri[max(i - 1, 0) * plane:max(i, 1) * plane]
         above = tri[min(i + 1, 12) * plane:(min(i + 1, 12) + 1) * plane]
         _refine_plane(dist, part.triangles, origin, h, shape, 2.5, i, below, tri[i * plane:(i + 1) * plane], above,
-                      active, want_changed, out_tri, out_dist)
+                      active, want_changed, out_tri, out_dist, True)
         rows = np.repeat(active[i], 12)
         want_tri[i * plane:(i + 1) * plane][rows] = out_tri[rows]
         want_dist[i * plane:(i + 1) * plane][rows] = out_dist[rows]
     changed = np.zeros((13, 11), bool)
-    refine_sweep(tri, dist, part.triangles, origin, h, shape, 2.5, active, changed)
+    refine_sweep(tri, dist, part.triangles, origin, h, shape, 2.5, active, changed, every_neighbour=True)
     assert np.array_equal(tri, want_tri) and np.array_equal(dist, want_dist)
     assert np.array_equal(changed, want_changed) and changed.any()
+    # the ids that changed carry the flag, the others not
+    flagged = (want_tri < 0).reshape(13, 11, 12)
+    assert np.array_equal(flagged.any(axis=2), changed) and flagged.sum() < n
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_sweeps_after_the_first_try_only_the_changed_neighbours_and_agree_with_trying_all(seed):
+    import trimesh
+
+    from varoffset_core.mesh_input import prepare_part
+    from varoffset_core.signed_distance import TRIANGLE_BITS, _distance_to_labels, grow_rows
+
+    # an icosphere's corners are shared by five or six triangles: exact ties, where the sweeps that try
+    # every neighbour flip between triangles as the stored distance rounds
+    part = prepare_part(trimesh.creation.icosphere(1 + seed % 3, radius=3.3))
+    rng = np.random.default_rng(seed)
+    shape = np.array([15, 13, 14], np.int64)
+    origin = np.array([-4.5, -3.9, -4.2])
+    h = 0.6
+    n = int(np.prod(shape))
+    labels = rng.integers(0, len(part.faces), n).astype(np.int32)
+    start = np.empty(n, np.float32)
+    _distance_to_labels(labels, part.triangles, origin, h, shape, start)
+    results = []
+    for incremental in (True, False):
+        tri, dist = labels.copy(), start.copy()
+        active = np.ones((15, 13), bool)
+        changed = np.zeros((15, 13), bool)
+        moved = []
+        for sweep in range(6):
+            refine_sweep(tri, dist, part.triangles, origin, h, shape, 10.0, active, changed,
+                         every_neighbour=sweep == 0 or not incremental)
+            moved.append(int(changed.sum()))
+            active = grow_rows(changed)
+        results.append((tri & TRIANGLE_BITS, dist))
+    assert np.array_equal(results[0][0], results[1][0])
+    assert np.array_equal(results[0][1], results[1][1])
+    # the later sweeps did move triangles (random labels are far from converged)
+    assert moved[2] > 0
 
 
 def test_grow_rows_is_the_square_dilation():

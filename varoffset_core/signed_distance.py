@@ -17,7 +17,9 @@ Three steps:
 3. **Propagation**: outside the band, the distance to the closest point of the
    nearest band node, found by an exact Euclidean distance transform of the
    band, then refined by three sweeps in which each node takes the closest of its
-   26 neighbours' triangles (Danielsson-style vector propagation), so
+   26 neighbours' triangles (Danielsson-style vector propagation; after the first
+   sweep a node tries only the triangles its neighbours took in the last one, which
+   gives the same result), so
    the distance is accurate to a small fraction of a voxel far from the part
    too — the Laplacian of the medial axis stage needs that.
 """
@@ -412,9 +414,14 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     del work
     active_rows = np.ones(grid.shape[:2], bool)
     changed_rows = np.empty_like(active_rows)
-    for _ in range(REFINE_SWEEPS):
+    if len(tris) > TRIANGLE_BITS:
+        raise ValueError(f"the part has {len(tris)} triangles, more than the {TRIANGLE_BITS} the refine sweeps can "
+                         "label")
+    for sweep in range(REFINE_SWEEPS):
+        # the first sweep tries every neighbour's triangle, the later ones only those the sweep before changed
+        # (and all at nodes with a near tie): the same result, bit for bit
         refine_sweep(tri_grid, sdf, tris, grid.origin_array, h, shape, float(refine_limit), active_rows,
-                     changed_rows)
+                     changed_rows, every_neighbour=sweep == 0)
         # a change reaches only the rows next to it in one sweep
         active_rows = grow_rows(changed_rows)
         if not active_rows.any():
@@ -529,27 +536,47 @@ def _plane_row(which, below, here, above, start, nz):
     return here[start:start + nz]
 
 
+NEAR_TIE_MARGIN = 1e-6
+"""Relative margin on a squared distance within which a candidate counts as a near tie: the float32 rounding of
+the stored distance (at most 2.4e-7 of its square) could let it win a later sweep."""
+CHANGED_FLAG = np.int32(-(2 ** 31))
+"""Set on a node's triangle id (the sign bit of int32) when the node took another triangle in the last sweep."""
+NEAR_TIE_FLAG = np.int32(2 ** 30)
+"""Set on a node's triangle id when a triangle it tried came within ``NEAR_TIE_MARGIN`` of its own."""
+TRIANGLE_BITS = np.int32(2 ** 30 - 1)
+"""Mask of a triangle id without the flags (so a part has fewer than 2**30 triangles)."""
+
+
 @njit(cache=True)
 def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, active_rows, changed_rows,
-                  tri_out, dist_out):
+                  tri_out, dist_out, every_neighbour):
     """One Jacobi sweep's new values of plane ``i`` into ``tri_out`` and ``dist_out`` ((ny * nz,) each).
 
     ``below``, ``here`` and ``above`` ((ny * nz,) int32) are the triangles of planes i - 1, i and i + 1 as
-    the previous sweep left them (any array where a plane is outside the grid); ``dist`` ((n,) float32, mm)
-    holds plane i's previous distances at their flat indices. A node takes a neighbour's triangle
-    (26-neighbourhood) when that one is closer. Nodes farther than ``limit`` (mm) keep theirs, and so do the
-    (i, j) rows not marked in ``active_rows`` ((nx, ny) bool: rows next to a change of the previous sweep,
-    where nothing else can change; their output rows are left unwritten). ``changed_rows[i, j]`` is set
-    where a node of the row took another triangle. Within a row, the nodes whose 26 neighbours all carry
-    their own triangle are found first, by whole-row comparisons (xor of triangle ids, which vectorises);
-    only the others compute distances, once per distinct neighbouring triangle.
+    the previous sweep left them (any array where a plane is outside the grid), with its flags;
+    ``dist`` ((n,) float32, mm) holds plane i's previous distances at their flat indices. A node takes a
+    neighbour's triangle (26-neighbourhood) when that one is closer than its stored distance, squared.
+    With ``every_neighbour`` false, a node tries only the neighbours flagged ``CHANGED_FLAG``, unless it
+    is itself flagged ``NEAR_TIE_FLAG`` (and its own triangle, where a neighbour carries it, once another
+    has taken its place): every other neighbour's triangle it tried in the previous sweep and found
+    farther than its own by more than the rounding of the stored distance, so none of them can win now,
+    and the sweep gives what trying them all would, bit for bit. Nodes farther than ``limit``
+    (mm) keep theirs, and so do the (i, j) rows not marked in ``active_rows`` ((nx, ny) bool: rows next to
+    a change of the previous sweep, where nothing else can change; their output rows are left unwritten).
+    ``changed_rows[i, j]`` is set where a node of the row took another triangle. Within a row, the nodes
+    with a neighbour to try are found first, by whole-row comparisons (xor of triangle ids, which
+    vectorises); only those compute distances, once per distinct neighbouring triangle.
     """
     nx, ny, nz = shape[0], shape[1], shape[2]
     px = origin[0] + h * i
     differs = np.empty(nz, here.dtype)
+    own = np.empty(nz, here.dtype)
+    own_tries_all = np.empty(nz, here.dtype)
     seen = np.empty(27, here.dtype)
     which = np.empty(9, np.int64)
     starts = np.empty(9, np.int64)
+    # a changed id has its sign bit set (x >> 31 is -1); or-ed with -1, every neighbour counts
+    try_all = here.dtype.type(-1 if every_neighbour else 0)
     for j in range(ny):
         changed_rows[i, j] = False
         if not active_rows[i, j]:
@@ -567,30 +594,45 @@ def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, ac
         out = j * nz
         row = i * ny * nz + out
         differs[:] = 0
-        own = here[out:out + nz]
-        # differs[k] != 0 where some 26-neighbour of node k carries another triangle (own row included);
-        # three shifted whole-row passes, which vectorise, instead of 26 tests per node
+        own_flagged = here[out:out + nz]
+        for k in range(nz):
+            own[k] = own_flagged[k] & TRIANGLE_BITS
+            # -1 where the node had a near tie (or every neighbour is tried), else 0
+            own_tries_all[k] = -((own_flagged[k] >> 30) & 1) | try_all
+        # differs[k] != 0 where some 26-neighbour of node k to be tried carries another triangle (own row
+        # included); three shifted whole-row passes, which vectorise, instead of 26 tests per node
         for r in range(n_rows):
             other = _plane_row(which[r], below, here, above, starts[r], nz)
             for k in range(nz - 1):
-                differs[k] |= other[k + 1] ^ own[k]
+                x = other[k + 1]
+                differs[k] |= ((x & TRIANGLE_BITS) ^ own[k]) & ((x >> 31) | own_tries_all[k])
             for k in range(nz):
-                differs[k] |= other[k] ^ own[k]
+                x = other[k]
+                differs[k] |= ((x & TRIANGLE_BITS) ^ own[k]) & ((x >> 31) | own_tries_all[k])
             for k in range(1, nz):
-                differs[k] |= other[k - 1] ^ own[k]
+                x = other[k - 1]
+                differs[k] |= ((x & TRIANGLE_BITS) ^ own[k]) & ((x >> 31) | own_tries_all[k])
         py = origin[1] + h * j
         for k in range(nz):
             best_tri = own[k]
             best = dist[row + k]
+            near_tie = False
             if differs[k] != 0 and best <= limit:
                 pz = origin[2] + h * k
                 best_sq = best * best
+                # the nearest of the triangles tried (the node's own first) that did not end up as its best
+                runner_up = np.inf
+                tries_all = own_tries_all[k] != 0
                 n_seen = 0
                 for r in range(n_rows):
                     other = _plane_row(which[r], below, here, above, starts[r], nz)
                     for kk in range(max(k - 1, 0), min(k + 2, nz)):
-                        cand = other[kk]
+                        cand = other[kk] & TRIANGLE_BITS
                         if cand == best_tri:
+                            continue
+                        # an unchanged neighbour's triangle cannot win, but the node's own one can come
+                        # back once another took its place (its exact distance is below the stored one)
+                        if other[kk] >= 0 and not tries_all and cand != own[k]:
                             continue
                         # each distinct triangle once: neighbours mostly share a few
                         repeat = False
@@ -604,12 +646,18 @@ def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, ac
                         n_seen += 1
                         d = _triangle_distance_sq(px, py, pz, tris, cand)
                         if d < best_sq:
+                            runner_up = best_sq
                             best_sq = d
                             best_tri = cand
+                        elif d < runner_up:
+                            runner_up = d
                 best = np.sqrt(best_sq)
+                near_tie = runner_up <= (1.0 + NEAR_TIE_MARGIN) * best_sq
+            flags = NEAR_TIE_FLAG if near_tie else 0
             if best_tri != own[k]:
                 changed_rows[i, j] = True
-            tri_out[out + k] = best_tri
+                flags |= CHANGED_FLAG
+            tri_out[out + k] = best_tri | flags
             dist_out[out + k] = best
 
 
@@ -626,7 +674,8 @@ def _commit_plane(tri_grid, dist, i, ny, nz, active_rows, tri_out, dist_out):
 
 
 @njit(cache=True, parallel=True)
-def _refine_slabs(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows, bounds):
+def _refine_slabs(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows, bounds,
+                  every_neighbour):
     """``refine_sweep`` over the slabs of planes ``bounds[s]:bounds[s + 1]``, one slab per parallel task."""
     nx, ny, nz = shape[0], shape[1], shape[2]
     plane = ny * nz
@@ -653,7 +702,7 @@ def _refine_slabs(tri_grid, dist, tris, origin, h, shape, limit, active_rows, ch
                 active |= active_rows[i, j]
             if active:
                 _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, active_rows,
-                              changed_rows, ring_tri[i % 2], ring_dist[i % 2])
+                              changed_rows, ring_tri[i % 2], ring_dist[i % 2], every_neighbour)
             else:
                 changed_rows[i, :] = False
             # plane i - 1 is read by no later plane of this slab now: its new values go in
@@ -673,7 +722,7 @@ MIN_SLAB_PLANES = 4
 half a plane (2 bytes) per node on a machine with many threads."""
 
 
-def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows):
+def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, changed_rows, every_neighbour=False):
     """One Jacobi sweep of ``_refine_plane`` over the grid, in place.
 
     Every node reads the previous sweep's values. The planes are cut into slabs swept in parallel; within
@@ -686,7 +735,7 @@ def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, cha
     Parameters
     ----------
     tri_grid : (nx * ny * nz,) int32
-        Triangle of every node; updated.
+        Triangle of every node, with the previous sweep's ``CHANGED_FLAG`` and ``NEAR_TIE_FLAG``; updated.
     dist : (nx * ny * nz,) float32, mm
         Its distance; updated.
     tris : (m, 3, 3) float64, mm
@@ -699,9 +748,12 @@ def refine_sweep(tri_grid, dist, tris, origin, h, shape, limit, active_rows, cha
         Rows that may change.
     changed_rows : (nx, ny) bool
         Set to the rows where a node took another triangle.
+    every_neighbour : bool
+        Try every neighbour's triangle (the first sweep), not only those flagged as changed.
     """
     nx = int(shape[0])
     n_slabs = max(1, min(nx // MIN_SLAB_PLANES, SLABS_PER_THREAD * get_num_threads()))
     bounds = np.linspace(0, nx, n_slabs + 1).round().astype(np.int64)
     with parallel_chunksize(1):
-        _refine_slabs(tri_grid, dist, tris, origin, h, shape, float(limit), active_rows, changed_rows, bounds)
+        _refine_slabs(tri_grid, dist, tris, origin, h, shape, float(limit), active_rows, changed_rows, bounds,
+                      bool(every_neighbour))
