@@ -93,19 +93,67 @@ def test_predicted_samples_match_the_samples_taken():
     assert memory.predicted_samples(part.triangles, grid.voxel_size) == pytest.approx(taken, rel=0.03)
 
 
-def test_dilated_hull_area_is_steiners_formula():
+def _steiner_dilated_hull_area(points, r):
+    """The exact area of the convex hull of ``points`` grown by r (Steiner: A + r·Σ L θ + 4πr²), through scipy."""
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(points)
+    corners = points[hull.simplices]
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1).sum()
+    normals = hull.equations[:, :3]
+    face = np.repeat(np.arange(len(hull.simplices)), 3)
+    opposite = np.tile(np.arange(3), len(hull.simplices))
+    other = hull.neighbors.ravel()
+    once = face < other
+    face, opposite, other = face[once], opposite[once], other[once]
+    ends = hull.simplices[face, (opposite + 1) % 3], hull.simplices[face, (opposite + 2) % 3]
+    length = np.linalg.norm(points[ends[0]] - points[ends[1]], axis=1)
+    angle = np.arccos(np.clip(np.einsum("ij,ij->i", normals[face], normals[other]), -1.0, 1.0))
+    return area + r * (length * angle).sum() + 4 * math.pi * r * r
+
+
+def test_dilated_hull_area_is_steiners_formula_within_its_quadrature():
     a, b, c, r = 40.0, 30.0, 2.0, 5.0
     box = trimesh.creation.box((a, b, c))
     expected = 2 * (a * b + b * c + c * a) + 2 * math.pi * r * (a + b + c) + 4 * math.pi * r * r
-    assert memory.dilated_hull_area(box.vertices, r) == pytest.approx(expected, rel=1e-9)
+    assert memory.dilated_hull_area(box.vertices, r) == pytest.approx(expected, rel=2e-3)
+    assert memory.dilated_hull_area(box.vertices, 0.0) == pytest.approx(2 * (a * b + b * c + c * a), rel=2e-3)
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=10.0)
     assert memory.dilated_hull_area(sphere.vertices, r) == pytest.approx(4 * math.pi * (10.0 + r) ** 2, rel=0.01)
+    # flat and degenerate sets: both sides of the rectangle, a segment's capsule, a point's sphere
     flat = np.array([[0, 0, 0], [10, 0, 0], [10, 5, 0], [0, 5, 0]], float)
-    assert memory.dilated_hull_area(flat, r) == pytest.approx(2 * 50 + 2 * math.pi * r * 15 + 4 * math.pi * r * r)
+    assert memory.dilated_hull_area(flat, r) == pytest.approx(2 * 50 + 2 * math.pi * r * 15 + 4 * math.pi * r * r,
+                                                              rel=2e-3)
+    segment = np.array([[0, 0, 0], [10, 0, 0]], float)
+    assert memory.dilated_hull_area(segment, r) == pytest.approx(2 * math.pi * r * 10 + 4 * math.pi * r * r, rel=2e-3)
+    assert memory.dilated_hull_area(np.ones((3, 3)), r) == pytest.approx(4 * math.pi * r * r)
     # a dense sphere goes through the subset of HULL_POINTS vertices and keeps its size
     dense = trimesh.creation.icosphere(subdivisions=7, radius=10.0)
     assert len(dense.vertices) > memory.HULL_POINTS
     assert memory.dilated_hull_area(dense.vertices, r) == pytest.approx(4 * math.pi * (10.0 + r) ** 2, rel=0.01)
+    # random clouds, rotated, against the exact hull: round ones within 0.2%, needles (whose projected area
+    # turns sharply across the plane normal to them) within 0.7%
+    rng = np.random.default_rng(3)
+    for stretch, tolerance in (([1, 1, 1], 2e-3), ([20, 3, 0.5], 5e-3), ([50, 1, 1], 7e-3), ([100, 0.1, 1], 7e-3)):
+        for _ in range(3):
+            rotation = trimesh.transformations.random_rotation_matrix(rng.random(3))[:3, :3]
+            points = (rng.normal(size=(400, 3)) * stretch) @ rotation
+            for radius in (0.0, 0.5, 5.0):
+                assert memory.dilated_hull_area(points, radius) == pytest.approx(
+                    _steiner_dilated_hull_area(points, radius), rel=tolerance)
+
+
+@pytest.mark.parametrize("name", ["trimesh_teapot.stl", "fw13_mainboard_case_top_cover_202k.stl",
+                                  "shymel_rpi3b_case_base.stl"])
+def test_dilated_hull_area_of_real_parts_is_within_two_permille_of_the_exact_hull(name):
+    from tests.conftest import real_mesh
+
+    vertices = np.asarray(trimesh.load(real_mesh(name), force="mesh").vertices, float)
+    for radius in (0.0, 10.0):
+        # against the hull of all the vertices: above HULL_POINTS, the subset's hull may be a little smaller
+        tolerance = 2e-3 if len(vertices) <= memory.HULL_POINTS else 1e-2
+        assert memory.dilated_hull_area(vertices, radius) == pytest.approx(
+            _steiner_dilated_hull_area(vertices, radius), rel=tolerance)
 
 
 def test_predicted_faces_bound_a_convex_plate():

@@ -170,13 +170,15 @@ def test_loaded_mesh_converts_to_trimesh():
     assert isinstance(converted, trimesh.Trimesh) and np.array_equal(converted.vertices, np.eye(3))
 
 
-def test_a_run_from_stl_to_stl_does_not_import_trimesh(tmp_path):
-    """The command line's common case imports no mesh library (trimesh costs about half a second to import)."""
+def test_a_run_from_stl_to_stl_does_not_import_trimesh_or_scipys_graphs_and_hulls(tmp_path):
+    """The command line's common case imports no mesh library (trimesh costs about half a second to import),
+    nor scipy.sparse and scipy.spatial (as much again): the components, the hull and the rest are our own."""
     part = tmp_path / "plate.stl"
     part.write_bytes(trimesh.exchange.stl.export_stl(trimesh.creation.box((30, 20, 4))))
     output = tmp_path / "offset.stl"
     script = ("import sys\n"
-              "sys.modules['trimesh'] = None  # importing it would raise\n"
+              "for name in ('trimesh', 'scipy.sparse', 'scipy.spatial'):\n"
+              "    sys.modules[name] = None  # importing it would raise\n"
               "from varoffset_core.cli import main\n"
               f"code = main([{str(part)!r}, '-o', {str(output)!r}, '--resolution', '24', '--radius-map', "
               "'constant:3', '--quiet'])\n"

@@ -21,7 +21,7 @@ arrays before the next allocates; each stage costs
 with a table of sizes in bytes per count (``STAGE_COSTS``, what the earlier
 stages keep included):
 
-* ``base``: the interpreter, numpy, numba, scipy, Embree, the kernels, and
+* ``base``: the interpreter, numpy, numba, Embree, the kernels, and
   trimesh for inputs other than STL; measured in the running process (its resident memory now, plus what
   the run has yet to import, load and, for kernels with no cache, compile);
 * ``T``, the input triangles: reading a file and preparing the part peaks at
@@ -55,6 +55,7 @@ import resource
 import sys
 
 import numpy as np
+from numba import njit
 
 from .errors import MemoryBudgetError
 from .mesh_files import OWN_READER_SUFFIXES
@@ -68,8 +69,6 @@ LIMIT_TOLERANCE = 1.1
 
 # Base: a fresh `python -m varoffset_core` process reading an STL (interpreter, numpy, numba, scipy, embreex, kernels).
 BASELINE_BYTES = 255 * MIB
-SCIPY_IMPORTS_BYTES = 25 * MIB
-"""scipy.sparse and scipy.spatial, which preparing the part and this estimate import, when not imported yet."""
 TRIMESH_IMPORTS_BYTES = 35 * MIB
 """trimesh, which reading any format but STL imports, when not imported yet."""
 KERNELS_BYTES = 48 * MIB
@@ -141,6 +140,8 @@ FACES_PER_AREA = 3.4
 HULL_POINTS = 5000
 """Vertices the convex hull is taken of when there are more (a seeded random subset and the extreme ones):
 enough for the hull's area to be within 1% even for a sphere, all of whose points are on its hull."""
+HULL_VIEWS = 128
+"""Directions the grown hull's projected area is averaged over (``dilated_hull_area``)."""
 HULL_DIRECTIONS = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [1, -1, 0], [1, 0, 1], [1, 0, -1],
                             [0, 1, 1], [0, 1, -1], [1, 1, 1], [1, 1, -1], [1, -1, 1], [-1, 1, 1]], float)
 """The extreme vertices along these (and their opposites) join the subset: a flat part keeps its rim."""
@@ -368,9 +369,7 @@ def process_base_bytes(needs_trimesh: bool = False) -> tuple:
         Bytes of it that only come after the input stage (loading and compiling kernels).
     """
     pending, uncached = _kernel_shares()
-    to_import = SCIPY_IMPORTS_BYTES if "scipy.spatial" not in sys.modules else 0
-    if needs_trimesh and "trimesh" not in sys.modules:
-        to_import += TRIMESH_IMPORTS_BYTES
+    to_import = TRIMESH_IMPORTS_BYTES if needs_trimesh and "trimesh" not in sys.modules else 0
     later = int(pending * KERNELS_BYTES + uncached * COMPILE_BYTES)
     return int(resident_bytes() + to_import + later), later
 
@@ -470,27 +469,26 @@ def predicted_samples(triangles, voxel_size: float) -> float:
     return projected / voxel_size ** 2
 
 
-def _box_dilated_area(lower, upper, radius):
-    a, b, c = (float(v) for v in np.asarray(upper, dtype=np.float64) - np.asarray(lower, dtype=np.float64))
-    return 2.0 * (a * b + b * c + c * a) + 2.0 * math.pi * radius * (a + b + c) + 4.0 * math.pi * radius ** 2
-
-
 def dilated_hull_area(vertices, radius: float) -> float:
-    """Area of the convex hull of ``vertices`` grown by ``radius``, mm² (Steiner's formula).
+    """Area of the convex hull of ``vertices`` grown by ``radius``, mm² (Cauchy's formula).
 
-    ``A + r·Σ L θ + 4πr²``: the hull's area, its edges' lengths times their
-    exterior dihedral angles, the sphere. Of at most ``HULL_POINTS`` vertices (a
-    seeded random subset and the extreme ones along ``HULL_DIRECTIONS``); the
-    bounding box's instead when the hull is flat.
+    Four times the mean projected area of the grown hull over the directions: the
+    projected hull's area, plus ``radius`` times its perimeter, plus πr², averaged
+    over ``HULL_VIEWS`` directions spread evenly over a hemisphere (a projection
+    and its opposite are the same). Against the exact area (Steiner's formula on
+    the hull) that is within 0.1% on the shared meshes and 0.5% for a needle 100
+    times longer than wide, well inside the spread of ``FACES_PER_AREA``. Of at most
+    ``HULL_POINTS`` vertices (a seeded random subset and the extreme ones along
+    ``HULL_DIRECTIONS``). Needs no 3-D hull, so no scipy (whose import is a large
+    share of a short run); flat and degenerate point sets need no special case.
 
     Examples
     --------
     >>> cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
-    >>> round(dilated_hull_area(cube, 1.0) / math.pi, 6)  # (6 + 12·π/2 + 4π) / π
-    11.909859
+    >>> exact = 6 + 12 * math.pi / 2 + 4 * math.pi
+    >>> abs(dilated_hull_area(cube, 1.0) / exact - 1) < 2e-3
+    True
     """
-    from scipy.spatial import ConvexHull
-
     points = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
     r = float(radius)
     if len(points) > HULL_POINTS:
@@ -500,25 +498,111 @@ def dilated_hull_area(vertices, radius: float) -> float:
             extreme += [int(np.argmin(along)), int(np.argmax(along))]
         chosen = np.random.default_rng(0).choice(len(points), HULL_POINTS, replace=False)
         points = points[np.unique(np.concatenate([chosen, extreme]))]
-    try:
-        hull = ConvexHull(points)
-    except Exception:  # flat or degenerate: scipy's QhullError
-        return _box_dilated_area(points.min(axis=0), points.max(axis=0), r)
-    simplices = hull.simplices
-    corners = points[simplices]
-    area = 0.5 * float(np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
-                                      axis=1).sum())
-    normals = hull.equations[:, :3]
-    face = np.repeat(np.arange(len(simplices)), 3)
-    opposite = np.tile(np.arange(3), len(simplices))
-    other = hull.neighbors.ravel()
-    once = face < other
-    face, opposite, other = face[once], opposite[once], other[once]
-    ends_a = simplices[face, (opposite + 1) % 3]
-    ends_b = simplices[face, (opposite + 2) % 3]
-    length = np.linalg.norm(points[ends_a] - points[ends_b], axis=1)
-    angle = np.arccos(np.clip(np.einsum("ij,ij->i", normals[face], normals[other]), -1.0, 1.0))
-    return area + r * float((length * angle).sum()) + 4.0 * math.pi * r * r
+    if len(points) == 0:
+        return 4.0 * math.pi * r * r
+    # about the centre: the projections' cross products then cancel less
+    points = np.ascontiguousarray(points - points.mean(axis=0))
+    area, perimeter = _mean_projected_hull(points, _hemisphere_directions(HULL_VIEWS))
+    return 4.0 * (area + r * perimeter + math.pi * r * r)
+
+
+_GENERIC = ((0.5210508, 0.6514134, 0.5514437), (-0.7439871, 0.1937153, 0.6395003))
+_OCTAGON = ((1.0, 0.0), (0.7071067811865476, 0.7071067811865476), (0.0, 1.0),
+            (-0.7071067811865476, 0.7071067811865476), (-1.0, 0.0), (-0.7071067811865476, -0.7071067811865476),
+            (0.0, -1.0), (0.7071067811865476, -0.7071067811865476))
+
+
+def _hemisphere_directions(count: int) -> np.ndarray:
+    """(count, 3) unit vectors of a Fibonacci lattice on the upper hemisphere, each standing for equal area."""
+    i = np.arange(count) + 0.5
+    z = i / count  # uniform in z: equal areas (Archimedes)
+    turn = i * math.pi * (3.0 - math.sqrt(5.0))
+    ring = np.sqrt(1.0 - z * z)
+    return np.stack([ring * np.cos(turn), ring * np.sin(turn), z], axis=1)
+
+
+@njit(cache=True)
+def _mean_projected_hull(points, directions):
+    """Mean area (mm²) and perimeter (mm) of the 2-D convex hulls of ``points`` (n, 3) projected along each
+    of ``directions`` (d, 3).
+
+    Per direction: the points strictly inside the octagon of the extreme ones along eight directions of
+    the plane are dropped (Akl and Toussaint's heuristic: most of a part's points), and Andrew's monotone
+    chain runs on the rest, sorted by x.
+    """
+    n = points.shape[0]
+    px = np.empty(n)
+    py = np.empty(n)
+    kept = np.empty(n, np.int64)
+    chain = np.empty(2 * n + 1, np.int64)
+    octagon = np.empty(9, np.int64)
+    area_sum = 0.0
+    perimeter_sum = 0.0
+    for d in range(directions.shape[0]):
+        ux, uy, uz = directions[d, 0], directions[d, 1], directions[d, 2]
+        # e1 = g × u for whichever of two generic vectors g is far from u, e2 = u × e1: not the coordinate
+        # axes, whose cross products with u lie in a coordinate plane, where the vertices of an
+        # axis-aligned part would tie in x
+        gx, gy, gz = _GENERIC[0] if abs(ux * _GENERIC[0][0] + uy * _GENERIC[0][1] + uz * _GENERIC[0][2]) < 0.9 \
+            else _GENERIC[1]
+        e1x, e1y, e1z = gy * uz - gz * uy, gz * ux - gx * uz, gx * uy - gy * ux
+        length = np.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+        e1x, e1y, e1z = e1x / length, e1y / length, e1z / length
+        e2x, e2y, e2z = uy * e1z - uz * e1y, uz * e1x - ux * e1z, ux * e1y - uy * e1x
+        for k in range(8):
+            octagon[k] = 0
+        for i in range(n):
+            x = points[i, 0] * e1x + points[i, 1] * e1y + points[i, 2] * e1z
+            y = points[i, 0] * e2x + points[i, 1] * e2y + points[i, 2] * e2z
+            px[i] = x
+            py[i] = y
+            # the extremes along 0°, 45°, ..., 315°, in counter-clockwise order round the hull
+            for k in range(8):
+                cx, cy = _OCTAGON[k]
+                j = octagon[k]
+                if x * cx + y * cy > px[j] * cx + py[j] * cy:
+                    octagon[k] = i
+        octagon[8] = octagon[0]
+        m = 0
+        for i in range(n):
+            inside = True
+            for k in range(8):
+                o, e = octagon[k], octagon[k + 1]
+                if o == e:
+                    continue
+                if (px[e] - px[o]) * (py[i] - py[o]) - (py[e] - py[o]) * (px[i] - px[o]) <= 0.0:
+                    inside = False
+                    break
+            if not inside:
+                kept[m] = i
+                m += 1
+        # ordered by x alone: the directions are irrational turns of a lattice, so two distinct points tie
+        # in x only where their projections coincide, whose order does not change the hull
+        order = kept[:m][np.argsort(px[kept[:m]])]
+        k = 0
+        floor = 2
+        # the lower chain left to right, then the upper one back (2m - 1 points, the first one closing it);
+        # a left turn is kept, a right turn or a straight continuation drops the middle point
+        for s in range(2 * m - 1):
+            if s == m:
+                floor = k + 1
+            i = order[s] if s < m else order[2 * m - 2 - s]
+            while k >= floor:
+                o, c = chain[k - 2], chain[k - 1]
+                if (px[c] - px[o]) * (py[i] - py[o]) - (py[c] - py[o]) * (px[i] - px[o]) > 0.0:
+                    break
+                k -= 1
+            chain[k] = i
+            k += 1
+        twice_area = 0.0
+        perimeter = 0.0
+        for s in range(k - 1):
+            i, j = chain[s], chain[s + 1]
+            twice_area += px[i] * py[j] - px[j] * py[i]
+            perimeter += np.sqrt((px[j] - px[i]) ** 2 + (py[j] - py[i]) ** 2)
+        area_sum += 0.5 * abs(twice_area)
+        perimeter_sum += perimeter
+    return area_sum / directions.shape[0], perimeter_sum / directions.shape[0]
 
 
 def predicted_faces(vertices, radius: float, voxel_size: float) -> float:

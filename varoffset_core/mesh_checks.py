@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit, prange
 
 from .bvh import build_bvh, closest_points, push_pair
-from .mesh_edges import edge_table, pseudonormals
+from .mesh_edges import connected_components, edge_table, pseudonormals
 from .winding_number import build_winding_tree, winding_numbers
 
 
@@ -60,9 +60,6 @@ def shell_report(vertices, faces) -> ShellReport:
     >>> r.shells, r.closed, int(r.genus[0])
     (1, True, 0)
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     m = faces.shape[0]
@@ -78,8 +75,7 @@ def shell_report(vertices, faces) -> ShellReport:
     same = sorted_edges[1:] == sorted_edges[:-1]
     a = face_of[order][:-1][same]
     b = face_of[order][1:][same]
-    graph = coo_matrix((np.ones(a.size), (a, b)), shape=(m, m))
-    n_shells, face_shell = connected_components(graph, directed=False)
+    n_shells, face_shell = connected_components(m, a, b)
     tri = vertices[faces]
     # tetrahedra to a point near the mesh rather than to the world origin: the same volume for a closed
     # shell, with less cancellation far from the origin

@@ -1,10 +1,12 @@
-"""The edges of a triangle mesh, shared by the input checks, the pseudonormals and the shell report."""
+"""The edges of a triangle mesh, shared by the input checks, the pseudonormals and the shell report, and the
+connected components of the graphs they define (faces joined by edges, vertices joined by closeness)."""
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 
 class EdgeTable(NamedTuple):
@@ -61,6 +63,78 @@ def edge_table(faces, n_vertices: int) -> EdgeTable:
     # the two faces of a consistently wound edge run along it in opposite directions: one of them forward
     forward = np.bincount(edge_id, weights=(start < end), minlength=uses.size).astype(np.int64)
     return EdgeTable(edge_id.reshape(faces.shape), uses.astype(np.int64), forward)
+
+
+def connected_components(n_nodes: int, a, b) -> tuple[int, np.ndarray]:
+    """Connected components of the undirected graph on ``n_nodes`` nodes with the edges (a[i], b[i]).
+
+    Numbered as ``scipy.sparse.csgraph.connected_components`` numbers them, in the order of each
+    component's smallest node; without scipy's import, which is a large share of a short run.
+
+    Parameters
+    ----------
+    n_nodes : int
+    a, b : (k,) int
+        The ends of each edge, in [0, n_nodes); self-loops and repeated edges are allowed.
+
+    Returns
+    -------
+    count : int
+    labels : (n_nodes,) int64
+        The component of each node, 0 to count - 1.
+
+    Examples
+    --------
+    >>> count, labels = connected_components(5, np.array([3, 1]), np.array([4, 0]))
+    >>> count, labels.tolist()
+    (3, [0, 0, 1, 2, 2])
+    """
+    a = np.ascontiguousarray(a, dtype=np.int64).ravel()
+    b = np.ascontiguousarray(b, dtype=np.int64).ravel()
+    if a.shape != b.shape:
+        raise ValueError(f"the edges' ends differ in count ({a.size} and {b.size})")
+    if a.size and (min(a.min(), b.min()) < 0 or max(a.max(), b.max()) >= n_nodes):
+        raise ValueError(f"an edge ends outside the graph's {n_nodes} nodes")
+    labels = np.empty(int(n_nodes), np.int64)
+    count = _union_find_labels(a, b, labels)
+    return int(count), labels
+
+
+@njit(cache=True)
+def _union_find_labels(a, b, labels):
+    """Union-find over the edges, then one label per root in node order; returns the count.
+
+    Every union hangs the larger root under the smaller, so each root is its component's smallest node
+    and the scan in node order meets the components in the order scipy numbers them.
+    """
+    n = labels.shape[0]
+    parent = np.arange(n)
+    for e in range(a.shape[0]):
+        x = a[e]
+        while parent[x] != x:
+            # path halving: every other node on the way points at its grandparent
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        y = b[e]
+        while parent[y] != y:
+            parent[y] = parent[parent[y]]
+            y = parent[y]
+        if x < y:
+            parent[y] = x
+        elif y < x:
+            parent[x] = y
+    count = 0
+    for v in range(n):
+        root = v
+        while parent[root] != root:
+            root = parent[root]
+        # a root precedes its component's other nodes, so its label is set before theirs are read
+        if root == v:
+            labels[v] = count
+            count += 1
+        else:
+            labels[v] = labels[root]
+    return count
 
 
 class Pseudonormals(NamedTuple):

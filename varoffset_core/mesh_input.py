@@ -19,7 +19,7 @@ import numpy as np
 
 from .bvh import corner_bounds, triangle_centroids
 from .errors import AdviceWarning, InputError
-from .mesh_edges import edge_table
+from .mesh_edges import connected_components, edge_table
 from .mesh_files import (OWN_READER_SUFFIXES, LoadedMesh, StlFormatError, as_trimesh, face_normals,
                          nondegenerate_faces, read_stl)
 
@@ -333,15 +333,12 @@ def closed_within(vertices, faces, tolerance: float) -> bool:
     >>> closed_within(box.vertices, box.faces, 0.01), closed_within(box.vertices, box.faces[1:], 0.01)
     (True, False)
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     pairs = cKDTree(vertices).query_pairs(float(tolerance), output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(vertices),) * 2)
-    _, label = connected_components(graph, directed=False)
+    _, label = connected_components(len(vertices), pairs[:, 0], pairs[:, 1])
     merged = label[faces]
     keep = (merged[:, 0] != merged[:, 1]) & (merged[:, 1] != merged[:, 2]) & (merged[:, 0] != merged[:, 2])
     if not keep.any():
@@ -498,9 +495,6 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
     >>> part.n_bodies, part.watertight
     (1, True)
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     from .params import RANGES
 
     scale = RANGES["scale"].check("scale", scale)
@@ -532,8 +526,7 @@ def prepare_part(mesh, scale: float = 1.0, units: str = "mm (assumed)", source: 
 
     edges = edge_table(faces, len(vertices))
     pairs = _face_pairs(edges)
-    n_bodies, body_of_face = connected_components(
-        coo_matrix((np.ones(len(pairs), bool), (pairs[:, 0], pairs[:, 1])), shape=(len(faces),) * 2), directed=False)
+    n_bodies, body_of_face = connected_components(len(faces), pairs[:, 0], pairs[:, 1])
     faces, flipped = _orient_bodies(vertices, faces, body_of_face, n_bodies, edges)
     normals = face_normals(vertices[faces])
     boundary = int((edges.uses == 1).sum())
