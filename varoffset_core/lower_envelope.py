@@ -219,7 +219,8 @@ def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, 
         if not (out_values.flags.c_contiguous and out_labels.flags.c_contiguous and out_values.shape == shape
                 and out_labels.shape == shape and out_labels.dtype == np.int32):
             raise ValueError(f"out must be two C-ordered arrays of shape {shape} (values, int32 labels)")
-    _fill_empty(out_values.reshape(-1), out_labels.reshape(-1))
+    parallel_fill(out_values.reshape(-1), np.inf)
+    parallel_fill(out_labels.reshape(-1), np.int32(-1))
     others = [a for a in range(3) if a != axis]
     view_values, view_labels = out_values.transpose(others + [axis]), out_labels.transpose(others + [axis])
     line_index = np.asarray(line_index, dtype=np.int64).reshape(-1, 2)
@@ -238,10 +239,14 @@ def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, 
 
 
 @njit(cache=True, parallel=True)
-def _fill_empty(values, labels):
-    for f in prange(values.shape[0]):
-        values[f] = np.inf
-        labels[f] = -1
+def parallel_fill(array, value):
+    """``array[:] = value`` on all threads (a flat array, in place).
+
+    For new arrays: writing their pages the first time (the kernel's page faults) is most of the cost
+    of ``np.full``, and one thread alone takes them in turn.
+    """
+    for f in prange(array.shape[0]):
+        array[f] = value
 
 
 @njit(cache=True, parallel=True)
@@ -335,26 +340,23 @@ def _power_at(centres, heights, lab, a, b, c):
 
 
 @njit(cache=True, parallel=True)
-def _label_grid_pass(labels, centres, heights, axis, shift):
-    """Transform along ``axis`` of (nx, ny, nz) labels, in place, the values recomputed from the labels.
+def _label_grid_pass(labels, centres, heights, axes, shift, by_line):
+    """Transform along the last axis of (a, b, n) labels, in place, the values recomputed from the labels.
 
-    Node (a, b, c) of ``labels`` is node (a, b, c) + ``shift`` of the grid the centres refer to. Lines
-    are taken LINE_BLOCK at a time, neighbours along the other axis of highest index, and gathered node
-    by node across the block for the passes along x and y (where those neighbours lie side by side),
-    line by line along z.
+    ``labels`` is a view of the grid's labels with the axes ``axes`` (3,) in this order; its node
+    (i, j, x) is the grid node whose index along ``axes[0]`` is i + ``shift[axes[0]]``, and so on (the
+    centres are in the grid's axes). Lines are taken LINE_BLOCK at a time and gathered as in ``_grid_pass``
+    (``by_line`` as its ``lines_contiguous``). The gather and scatter loops are written out in both: numba
+    helpers for them, inlined or not, made ``_grid_pass`` a quarter slower.
     """
-    shape = labels.shape
-    n = shape[axis]
-    o0 = 1 if axis == 0 else 0
-    o1 = 1 if axis == 2 else 2
-    na, nb = shape[o0], shape[o1]
+    na, nb, n = labels.shape
     n_blocks = (nb + LINE_BLOCK - 1) // LINE_BLOCK
-    by_line = axis == 2
     for task in prange(na * n_blocks):
-        b0 = (task % n_blocks) * LINE_BLOCK
-        lines = min(LINE_BLOCK, nb - b0)
-        idx = np.empty(3, np.int64)
-        idx[o0] = task // n_blocks
+        i = task // n_blocks
+        j0 = (task % n_blocks) * LINE_BLOCK
+        lines = min(LINE_BLOCK, nb - j0)
+        node = np.empty(3, np.int64)
+        node[axes[0]] = i + shift[axes[0]]
         block = np.empty((LINE_BLOCK, n), np.int64)
         pos = np.empty(n)
         val = np.empty(n)
@@ -364,42 +366,33 @@ def _label_grid_pass(labels, centres, heights, axis, shift):
         z = np.empty(n + 1)
         if by_line:
             for b in range(lines):
-                idx[o1] = b0 + b
                 for x in range(n):
-                    idx[axis] = x
-                    block[b, x] = labels[idx[0], idx[1], idx[2]]
+                    block[b, x] = labels[i, j0 + b, x]
         else:
             for x in range(n):
-                idx[axis] = x
                 for b in range(lines):
-                    idx[o1] = b0 + b
-                    block[b, x] = labels[idx[0], idx[1], idx[2]]
+                    block[b, x] = labels[i, j0 + b, x]
         for b in range(lines):
-            idx[o1] = b0 + b
+            node[axes[1]] = j0 + b + shift[axes[1]]
             m = 0
             for x in range(n):
                 k = block[b, x]
                 if k >= 0:
-                    idx[axis] = x
+                    node[axes[2]] = x + shift[axes[2]]
                     pos[m] = x
-                    val[m] = _power_at(centres, heights, k, idx[0] + shift[0], idx[1] + shift[1],
-                                       idx[2] + shift[2])
+                    val[m] = _power_at(centres, heights, k, node[0], node[1], node[2])
                     lab[m] = k
                     m += 1
             if m > 0:
                 _envelope(pos, val, lab, m, n, out_val, block[b], vtx, z)
         if by_line:
             for b in range(lines):
-                idx[o1] = b0 + b
                 for x in range(n):
-                    idx[axis] = x
-                    labels[idx[0], idx[1], idx[2]] = block[b, x]
+                    labels[i, j0 + b, x] = block[b, x]
         else:
             for x in range(n):
-                idx[axis] = x
                 for b in range(lines):
-                    idx[o1] = b0 + b
-                    labels[idx[0], idx[1], idx[2]] = block[b, x]
+                    labels[i, j0 + b, x] = block[b, x]
 
 
 def label_transform_axis(labels: np.ndarray, centres: np.ndarray, heights: np.ndarray, axis: int,
@@ -426,8 +419,13 @@ def label_transform_axis(labels: np.ndarray, centres: np.ndarray, heights: np.nd
     >>> labels.ravel()
     array([0, 0, 0, 0, 1], dtype=int32)
     """
-    _label_grid_pass(labels, np.ascontiguousarray(centres, dtype=np.float64),
-                     np.ascontiguousarray(heights, dtype=np.float64), int(axis), np.asarray(shift, dtype=np.int64))
+    # a view with ``axis`` last and, of the other two, the one of highest index next to it, as
+    # ``transform_axis`` takes it
+    axes = [a for a in range(3) if a != axis] + [int(axis)]
+    view = labels.transpose(axes)
+    _label_grid_pass(view, np.ascontiguousarray(centres, dtype=np.float64),
+                     np.ascontiguousarray(heights, dtype=np.float64), np.asarray(axes, dtype=np.int64),
+                     np.asarray(shift, dtype=np.int64), view.strides[2] == view.itemsize)
 
 
 @njit(cache=True, parallel=True)
@@ -446,12 +444,6 @@ def _line_labels(line_a, line_b, pos, val, lab, starts, first, n, labels):
         b = line_b[lo]
         for x in range(n):
             labels[a, b, x] = out_lab[x]
-
-
-@njit(cache=True, parallel=True)
-def _fill_labels(labels):
-    for f in prange(labels.shape[0]):
-        labels[f] = -1
 
 
 class LineSpheres(NamedTuple):
@@ -508,7 +500,7 @@ def fill_sphere_labels(spheres: LineSpheres, out: np.ndarray, corner=(0, 0, 0)) 
         raise ValueError("out must be a C-ordered 3-d int32 array")
     axis = spheres.axis
     others = [a for a in range(3) if a != axis]
-    _fill_labels(out.reshape(-1))
+    parallel_fill(out.reshape(-1), np.int32(-1))
     line = spheres.line - np.array([corner[others[0]], corner[others[1]]], dtype=np.int64)
     within = ((line[:, 0] >= 0) & (line[:, 0] < out.shape[others[0]])
               & (line[:, 1] >= 0) & (line[:, 1] < out.shape[others[1]]))

@@ -33,7 +33,7 @@ from numba import get_num_threads, njit, parallel_chunksize, prange
 
 from .bvh import closest_point_feature
 from .grid import VoxelGrid
-from .lower_envelope import nearest_seed, nearest_seed_label
+from .lower_envelope import nearest_seed, nearest_seed_label, parallel_fill
 from .mesh_edges import pseudonormals
 from .mesh_input import PartMesh
 from .progress import report
@@ -206,18 +206,6 @@ def _band_scan(tris, normals, tri_list, chunk_start, chunk_edges, origin, h, sha
 
 
 @njit(cache=True, parallel=True)
-def _start_scan(dist2, tri_of, band_sq):
-    """``dist2`` = ``band_sq`` and ``tri_of`` = -1 everywhere (flat arrays, in place).
-
-    As ``np.full`` would, but on all threads: the arrays are new, and writing their pages the first time
-    (the kernel's page faults) is most of the cost.
-    """
-    for f in prange(dist2.shape[0]):
-        dist2[f] = band_sq
-        tri_of[f] = -1
-
-
-@njit(cache=True, parallel=True)
 def _band_features(flat, tri_of_band, tris, origin, h, shape):
     """Closest point (k, 3) mm and feature code (k,) int8 of every band node on its own triangle.
 
@@ -380,7 +368,8 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     # starting at band², the scan keeps only the nodes closer than the band: tri_of >= 0 marks the band
     dist2 = np.empty(grid.num_voxels, dtype=np.float32)
     tri_of = np.empty(grid.num_voxels, dtype=np.int32)
-    _start_scan(dist2, tri_of, np.float32(band * band))
+    parallel_fill(dist2, np.float32(band * band))
+    parallel_fill(tri_of, np.int32(-1))
     _band_scan(tris, part.face_normals, tri_list, chunk_start, edges, grid.origin_array, h, shape,
                band, dist2, tri_of)
     report(progress, stage, 0.35)
