@@ -67,8 +67,8 @@ AVAILABLE_SHARE = 0.8
 LIMIT_TOLERANCE = 1.1
 """A run accepted under a limit ``G`` peaks at no more than this times ``G`` (the estimate's calibrated error)."""
 
-# Base: a fresh `python -m varoffset_core` process reading an STL (interpreter, numpy, numba, scipy, embreex, kernels).
-BASELINE_BYTES = 255 * MIB
+# Base: a fresh `python -m varoffset_core` process reading an STL (interpreter, numpy, numba, embreex, kernels).
+BASELINE_BYTES = 241 * MIB
 TRIMESH_IMPORTS_BYTES = 35 * MIB
 """trimesh, which reading any format but STL imports, when not imported yet."""
 KERNELS_BYTES = 48 * MIB
