@@ -103,3 +103,21 @@ def test_close_cross_matches_scipy_closing_with_a_set_border():
         expected = ndimage.binary_erosion(ndimage.binary_dilation(mask, cross, iterations=iterations), cross,
                                           iterations=iterations, border_value=1)
         assert np.array_equal(close_cross(mask, iterations), expected)
+
+
+def test_stair_connect_skipping_empty_rows_changes_nothing():
+    """The rows with no voxel set are skipped by their counts: the same result as scanning every row (counts
+    that never reach zero), on random sparse masks with steps of both kinds, and the counts kept exact."""
+    from varoffset_core.medial_axis import _stair_connect
+
+    rng = np.random.default_rng(11)
+    for density in (0.002, 0.02, 0.1):
+        mask = rng.random((30, 24, 20)) < density
+        sdf = rng.uniform(-1.0, 3.0, mask.shape).astype(np.float32)
+        counted, scanned = mask.copy(), mask.copy()
+        row_count = np.count_nonzero(counted, axis=2).astype(np.int32)
+        steps = _stair_connect(counted, sdf, np.float32(1.0), 8, row_count)
+        never_empty = np.full(mask.shape[:2], 2 ** 30, np.int32)
+        assert steps == _stair_connect(scanned, sdf, np.float32(1.0), 8, never_empty) > 0
+        assert np.array_equal(counted, scanned)
+        assert np.array_equal(row_count, np.count_nonzero(counted, axis=2))

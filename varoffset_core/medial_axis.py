@@ -229,12 +229,14 @@ def _bounding_slices(mask: np.ndarray, margin: int):
 
 
 @njit(cache=True)
-def _stair_connect(mask, sdf, min_fill, max_passes):
+def _stair_connect(mask, sdf, min_fill, max_passes, row_count):
     """The passes of ``stair_connect``, in place; returns the steps resolved.
 
     Every contact is examined from one of its two voxels: edge contacts as q = p + e_a + s·e_b (a < b,
     s = ±1), corner contacts as q = p + (1, ±1, ±1). Passes repeat while they change something, since a
-    fill can leave a new step beside it.
+    fill can leave a new step beside it. ``row_count`` (nx, ny) int32 holds the voxels set in each row
+    along z and is kept up to date, so that the rows with none (most of a sparse mask's) are skipped:
+    the same voxels in the same order as a scan of them all.
     """
     nx, ny, nz = mask.shape
     unit = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1]])
@@ -243,6 +245,8 @@ def _stair_connect(mask, sdf, min_fill, max_passes):
         added = 0
         for i in range(nx):
             for j in range(ny):
+                if row_count[i, j] == 0:
+                    continue
                 for k in range(nz):
                     if not mask[i, j, k]:
                         continue
@@ -270,10 +274,13 @@ def _stair_connect(mask, sdf, min_fill, max_passes):
                                 # cut the step by dropping whichever of p and q is nearer the part
                                 if sdf[fi, fj, fk] >= min_fill:
                                     mask[fi, fj, fk] = True
+                                    row_count[fi, fj] += 1
                                 elif sdf[qi, qj, qk] < sdf[i, j, k]:
                                     mask[qi, qj, qk] = False
+                                    row_count[qi, qj] -= 1
                                 else:
                                     mask[i, j, k] = False
+                                    row_count[i, j] -= 1
                                 added += 1
                                 # p was dropped: its other contacts no longer matter
                                 if not mask[i, j, k]:
@@ -300,13 +307,18 @@ def _stair_connect(mask, sdf, min_fill, max_passes):
                             if sdf[i + 1, j, k] >= min_fill and sdf[i + 1, j + sy, k] >= min_fill:
                                 mask[i + 1, j, k] = True
                                 mask[i + 1, j + sy, k] = True
+                                row_count[i + 1, j] += 1
+                                row_count[i + 1, j + sy] += 1
                             elif sdf[i, j + sy, k] >= min_fill and sdf[i, j + sy, k + sz] >= min_fill:
                                 mask[i, j + sy, k] = True
                                 mask[i, j + sy, k + sz] = True
+                                row_count[i, j + sy] += 2
                             elif sdf[qi, qj, qk] < sdf[i, j, k]:
                                 mask[qi, qj, qk] = False
+                                row_count[qi, qj] -= 1
                             else:
                                 mask[i, j, k] = False
+                                row_count[i, j] -= 1
                             added += 1
                             if not mask[i, j, k]:
                                 break
@@ -342,7 +354,8 @@ def stair_connect(mask: np.ndarray, sdf: np.ndarray, min_fill: float, max_passes
     >>> stair_connect(m, np.ones((3, 3, 1)), 0.0)
     1
     """
-    return int(_stair_connect(mask, np.asarray(sdf, dtype=np.float32), np.float32(min_fill), max_passes))
+    row_count = np.count_nonzero(mask, axis=2).astype(np.int32)
+    return int(_stair_connect(mask, np.asarray(sdf, dtype=np.float32), np.float32(min_fill), max_passes, row_count))
 
 
 def outer_medial_axis(sdf: np.ndarray, voxel_size: float, threshold: float = -0.5, min_distance: float = 2.0,
