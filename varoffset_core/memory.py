@@ -576,8 +576,8 @@ def _mean_projected_hull(points, directions):
             if not inside:
                 kept[m] = i
                 m += 1
-        # ordered by x alone: the directions are irrational turns of a lattice, so two distinct points tie
-        # in x only where their projections coincide, whose order does not change the hull
+        # ordered by x alone: with e1 generic, points tie in x (where the chain would need y to order them)
+        # only where they project to one spot, whose order does not change the hull, or by chance
         order = kept[:m][np.argsort(px[kept[:m]])]
         k = 0
         floor = 2
