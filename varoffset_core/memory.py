@@ -113,10 +113,10 @@ class StageCost:
 
 
 STAGE_COSTS = {
-    "signed_distance": StageCost(triangle=590, voxel=12.0, surface=250),
+    "signed_distance": StageCost(triangle=590, voxel=11.0, surface=250),
     "medial_axis": StageCost(triangle=420, voxel=5.0, surface=600),
     "shape_diameter": StageCost(triangle=390, voxel=5.0, surface=600, ray=24),
-    "offset_field": StageCost(triangle=330, voxel=12.0, surface=268),
+    "offset_field": StageCost(triangle=330, voxel=11.5, surface=268),
     "isosurface": StageCost(triangle=330, voxel=8.0, surface=268, face=60),
     "postprocess": StageCost(triangle=330, voxel=0.0, surface=303, face=180),
     "report": StageCost(triangle=330, voxel=0.0, surface=448, face=400),
@@ -129,7 +129,9 @@ bit a voxel), the cut in place with floods instead of label grids, the decimatio
 input, the samples' normals and unsmoothed thickness (32 B) let go after the shape diameter; and on
 the ribbed box and the RPi cases at N = 256–1024. ``report`` is the end of a run without
 post-processing: the checks of the raw marching cubes mesh. The grids kept for ``fields`` after
-marching cubes are ``KEPT_GRID_BYTES_PER_VOXEL``, on top."""
+marching cubes are ``KEPT_GRID_BYTES_PER_VOXEL``, on top. The signed distance's and the offset field's voxel
+terms (11 and 11.5 B, from 12) were refitted on the FW13 cover and the U-shape at N = 1024 once a run no
+longer imported scipy.sparse and scipy.spatial (the cover peaked 2650 MiB instead of 2723)."""
 OPEN_SIGN_BYTES_PER_VOXEL = 18.0
 """Added to the signed distance of a part that is not closed: the band nodes of its open bodies take their sign
 from winding numbers (their positions and values), and the band is most of the grid (34 B a voxel in all on the
