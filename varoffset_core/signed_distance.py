@@ -360,6 +360,10 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     band = band_voxels * h
     shape = np.asarray(grid.shape, dtype=np.int64)
     tris = part.triangles
+    # before any grid is allocated: the refine sweeps keep flags in the triangle ids' top bits
+    if len(tris) > TRIANGLE_BITS:
+        raise ValueError(f"the part has {len(tris)} triangles, more than the {TRIANGLE_BITS} the refine sweeps can "
+                         "label")
     stage = "signed_distance"
     report(progress, stage, 0.0)
     n_chunks = 8
@@ -403,9 +407,6 @@ def part_signed_distance(part: PartMesh, grid: VoxelGrid, band_voxels: float = B
     del work
     active_rows = np.ones(grid.shape[:2], bool)
     changed_rows = np.empty_like(active_rows)
-    if len(tris) > TRIANGLE_BITS:
-        raise ValueError(f"the part has {len(tris)} triangles, more than the {TRIANGLE_BITS} the refine sweeps can "
-                         "label")
     for sweep in range(REFINE_SWEEPS):
         # the first sweep tries every neighbour's triangle, the later ones only those the sweep before changed
         # (and all at nodes with a near tie): the same result, bit for bit
