@@ -531,9 +531,10 @@ NEAR_TIE_MARGIN = 1e-6
 the stored distance (at most 2.4e-7 of its square) could let it win a later sweep."""
 CHANGED_FLAG = np.int32(-(2 ** 31))
 """Set on a node's triangle id (the sign bit of int32) when the node took another triangle in the last sweep."""
-NEAR_TIE_FLAG = np.int32(2 ** 30)
+NEAR_TIE_BIT = 30
+NEAR_TIE_FLAG = np.int32(1 << NEAR_TIE_BIT)
 """Set on a node's triangle id when a triangle it tried came within ``NEAR_TIE_MARGIN`` of its own."""
-TRIANGLE_BITS = np.int32(2 ** 30 - 1)
+TRIANGLE_BITS = np.int32(NEAR_TIE_FLAG - 1)
 """Mask of a triangle id without the flags (so a part has fewer than 2**30 triangles)."""
 
 
@@ -588,7 +589,7 @@ def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, ac
         for k in range(nz):
             own[k] = own_flagged[k] & TRIANGLE_BITS
             # -1 where the node had a near tie (or every neighbour is tried), else 0
-            own_tries_all[k] = -((own_flagged[k] >> 30) & 1) | try_all
+            own_tries_all[k] = -((own_flagged[k] >> NEAR_TIE_BIT) & 1) | try_all
         # differs[k] != 0 where some 26-neighbour of node k to be tried carries another triangle (own row
         # included); three shifted whole-row passes, which vectorise, instead of 26 tests per node
         for r in range(n_rows):
