@@ -105,19 +105,24 @@ def test_close_cross_matches_scipy_closing_with_a_set_border():
         assert np.array_equal(close_cross(mask, iterations), expected)
 
 
-def test_stair_connect_skipping_empty_rows_changes_nothing():
-    """The rows with no voxel set are skipped by their counts: the same result as scanning every row (counts
-    that never reach zero), on random sparse masks with steps of both kinds, and the counts kept exact."""
-    from varoffset_core.medial_axis import _stair_connect
+def test_stair_connect_skipping_empty_blocks_changes_nothing():
+    """The blocks along z with no voxel set are skipped by their counts: the same result as scanning every
+    voxel (counts that never reach zero), on random sparse masks with steps of both kinds and a length along
+    z that is not a whole number of blocks, and the counts kept exact."""
+    from varoffset_core.medial_axis import STAIR_BLOCK, _stair_connect, stair_block_counts
 
     rng = np.random.default_rng(11)
     for density in (0.002, 0.02, 0.1):
-        mask = rng.random((30, 24, 20)) < density
+        mask = rng.random((30, 24, 2 * STAIR_BLOCK + 7)) < density
         sdf = rng.uniform(-1.0, 3.0, mask.shape).astype(np.float32)
         counted, scanned = mask.copy(), mask.copy()
-        row_count = np.count_nonzero(counted, axis=2).astype(np.int32)
-        steps = _stair_connect(counted, sdf, np.float32(1.0), 8, row_count)
-        never_empty = np.full(mask.shape[:2], 2 ** 30, np.int32)
+        block_count = stair_block_counts(counted)
+        steps = _stair_connect(counted, sdf, np.float32(1.0), 8, block_count)
+        # a count far above a block's size never falls to zero, nor past the uint8's room
+        never_empty = np.full(block_count.shape, 4 * STAIR_BLOCK, np.uint8)
         assert steps == _stair_connect(scanned, sdf, np.float32(1.0), 8, never_empty) > 0
         assert np.array_equal(counted, scanned)
-        assert np.array_equal(row_count, np.count_nonzero(counted, axis=2))
+        assert np.array_equal(block_count, stair_block_counts(counted))
+        per_block = [np.count_nonzero(counted[:, :, k:k + STAIR_BLOCK], axis=2)
+                     for k in range(0, mask.shape[2], STAIR_BLOCK)]
+        assert np.array_equal(block_count, np.stack(per_block, axis=2))

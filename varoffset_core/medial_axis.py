@@ -228,106 +228,133 @@ def _bounding_slices(mask: np.ndarray, margin: int):
     return tuple(slices)
 
 
+STAIR_BLOCK = 32
+
+
+@njit(cache=True, inline="always")
+def _set_voxel(mask, block_count, i, j, k):
+    """Set voxel (i, j, k) of ``mask`` (unset before) and count it in its block."""
+    mask[i, j, k] = True
+    block_count[i, j, k // STAIR_BLOCK] += 1
+
+
+@njit(cache=True, inline="always")
+def _clear_voxel(mask, block_count, i, j, k):
+    """Clear voxel (i, j, k) of ``mask`` (set before) and uncount it from its block."""
+    mask[i, j, k] = False
+    block_count[i, j, k // STAIR_BLOCK] -= 1
+
+
 @njit(cache=True)
-def _stair_connect(mask, sdf, min_fill, max_passes, row_count):
+def _stair_connect(mask, sdf, min_fill, max_passes, block_count):
     """The passes of ``stair_connect``, in place; returns the steps resolved.
 
     Every contact is examined from one of its two voxels: edge contacts as q = p + e_a + s·e_b (a < b,
     s = ±1), corner contacts as q = p + (1, ±1, ±1). Passes repeat while they change something, since a
-    fill can leave a new step beside it. ``row_count`` (nx, ny) int32 holds the voxels set in each row
-    along z and is kept up to date, so that the rows with none (most of a sparse mask's) are skipped:
-    the same voxels in the same order as a scan of them all.
+    fill can leave a new step beside it. ``block_count`` (nx, ny, ceil(nz / STAIR_BLOCK)) uint8 holds the
+    voxels set in each block of ``STAIR_BLOCK`` along z and is kept up to date, so that the blocks with
+    none (most of a sparse mask's) are skipped; a block's count is read when the scan reaches it and its
+    voxels are read as they are then, so the same voxels are visited in the same order as by a scan of
+    them all.
     """
     nx, ny, nz = mask.shape
+    n_blocks = block_count.shape[2]
     unit = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1]])
     total = 0
     for _ in range(max_passes):
         added = 0
         for i in range(nx):
             for j in range(ny):
-                if row_count[i, j] == 0:
-                    continue
-                for k in range(nz):
-                    if not mask[i, j, k]:
+                for block in range(n_blocks):
+                    if block_count[i, j, block] == 0:
                         continue
-                    for a in range(3):
-                        for b in range(a + 1, 3):
-                            for s in (1, -1):
-                                qi = i + unit[a, 0] + s * unit[b, 0]
-                                qj = j + unit[a, 1] + s * unit[b, 1]
-                                qk = k + unit[a, 2] + s * unit[b, 2]
-                                if qi < 0 or qj < 0 or qk < 0 or qi >= nx or qj >= ny or qk >= nz:
-                                    continue
-                                if not mask[qi, qj, qk]:
-                                    continue
-                                # u and v are the two voxels that would join p and q by faces; with
-                                # either set there is no step
-                                ui, uj, uk = i + unit[a, 0], j + unit[a, 1], k + unit[a, 2]
-                                vi, vj, vk = i + s * unit[b, 0], j + s * unit[b, 1], k + s * unit[b, 2]
-                                if mask[ui, uj, uk] or mask[vi, vj, vk]:
-                                    continue
-                                if sdf[ui, uj, uk] >= sdf[vi, vj, vk]:
-                                    fi, fj, fk = ui, uj, uk
-                                else:
-                                    fi, fj, fk = vi, vj, vk
-                                # fill with the voxel farther from the part; if even that is too near,
-                                # cut the step by dropping whichever of p and q is nearer the part
-                                if sdf[fi, fj, fk] >= min_fill:
-                                    mask[fi, fj, fk] = True
-                                    row_count[fi, fj] += 1
-                                elif sdf[qi, qj, qk] < sdf[i, j, k]:
-                                    mask[qi, qj, qk] = False
-                                    row_count[qi, qj] -= 1
-                                else:
-                                    mask[i, j, k] = False
-                                    row_count[i, j] -= 1
-                                added += 1
-                                # p was dropped: its other contacts no longer matter
+                    for k in range(block * STAIR_BLOCK, min((block + 1) * STAIR_BLOCK, nz)):
+                        if not mask[i, j, k]:
+                            continue
+                        for a in range(3):
+                            for b in range(a + 1, 3):
+                                for s in (1, -1):
+                                    qi = i + unit[a, 0] + s * unit[b, 0]
+                                    qj = j + unit[a, 1] + s * unit[b, 1]
+                                    qk = k + unit[a, 2] + s * unit[b, 2]
+                                    if qi < 0 or qj < 0 or qk < 0 or qi >= nx or qj >= ny or qk >= nz:
+                                        continue
+                                    if not mask[qi, qj, qk]:
+                                        continue
+                                    # u and v are the two voxels that would join p and q by faces; with
+                                    # either set there is no step
+                                    ui, uj, uk = i + unit[a, 0], j + unit[a, 1], k + unit[a, 2]
+                                    vi, vj, vk = i + s * unit[b, 0], j + s * unit[b, 1], k + s * unit[b, 2]
+                                    if mask[ui, uj, uk] or mask[vi, vj, vk]:
+                                        continue
+                                    if sdf[ui, uj, uk] >= sdf[vi, vj, vk]:
+                                        fi, fj, fk = ui, uj, uk
+                                    else:
+                                        fi, fj, fk = vi, vj, vk
+                                    # fill with the voxel farther from the part; if even that is too near,
+                                    # cut the step by dropping whichever of p and q is nearer the part
+                                    if sdf[fi, fj, fk] >= min_fill:
+                                        _set_voxel(mask, block_count, fi, fj, fk)
+                                    elif sdf[qi, qj, qk] < sdf[i, j, k]:
+                                        _clear_voxel(mask, block_count, qi, qj, qk)
+                                    else:
+                                        _clear_voxel(mask, block_count, i, j, k)
+                                    added += 1
+                                    # p was dropped: its other contacts no longer matter
+                                    if not mask[i, j, k]:
+                                        break
                                 if not mask[i, j, k]:
                                     break
                             if not mask[i, j, k]:
                                 break
                         if not mask[i, j, k]:
-                            break
-                    if not mask[i, j, k]:
-                        continue
-                    for sy in (1, -1):
-                        for sz in (1, -1):
-                            qi, qj, qk = i + 1, j + sy, k + sz
-                            if qi >= nx or qj < 0 or qk < 0 or qj >= ny or qk >= nz:
-                                continue
-                            if not mask[qi, qj, qk]:
-                                continue
-                            # a corner-only contact: none of the six voxels of the cube between p and q
-                            # is set (any one would connect them by an edge or a face)
-                            if (mask[i + 1, j, k] or mask[i, j + sy, k] or mask[i, j, k + sz]
-                                    or mask[i + 1, j + sy, k] or mask[i + 1, j, k + sz] or mask[i, j + sy, k + sz]):
-                                continue
-                            # filled by a face-connected path of two voxels (x first, or y first), else cut
-                            if sdf[i + 1, j, k] >= min_fill and sdf[i + 1, j + sy, k] >= min_fill:
-                                mask[i + 1, j, k] = True
-                                mask[i + 1, j + sy, k] = True
-                                row_count[i + 1, j] += 1
-                                row_count[i + 1, j + sy] += 1
-                            elif sdf[i, j + sy, k] >= min_fill and sdf[i, j + sy, k + sz] >= min_fill:
-                                mask[i, j + sy, k] = True
-                                mask[i, j + sy, k + sz] = True
-                                row_count[i, j + sy] += 2
-                            elif sdf[qi, qj, qk] < sdf[i, j, k]:
-                                mask[qi, qj, qk] = False
-                                row_count[qi, qj] -= 1
-                            else:
-                                mask[i, j, k] = False
-                                row_count[i, j] -= 1
-                            added += 1
+                            continue
+                        for sy in (1, -1):
+                            for sz in (1, -1):
+                                qi, qj, qk = i + 1, j + sy, k + sz
+                                if qi >= nx or qj < 0 or qk < 0 or qj >= ny or qk >= nz:
+                                    continue
+                                if not mask[qi, qj, qk]:
+                                    continue
+                                # a corner-only contact: none of the six voxels of the cube between p and q
+                                # is set (any one would connect them by an edge or a face)
+                                if (mask[i + 1, j, k] or mask[i, j + sy, k] or mask[i, j, k + sz]
+                                        or mask[i + 1, j + sy, k] or mask[i + 1, j, k + sz]
+                                        or mask[i, j + sy, k + sz]):
+                                    continue
+                                # filled by a face-connected path of two voxels (x first, or y first), else cut
+                                if sdf[i + 1, j, k] >= min_fill and sdf[i + 1, j + sy, k] >= min_fill:
+                                    _set_voxel(mask, block_count, i + 1, j, k)
+                                    _set_voxel(mask, block_count, i + 1, j + sy, k)
+                                elif sdf[i, j + sy, k] >= min_fill and sdf[i, j + sy, k + sz] >= min_fill:
+                                    _set_voxel(mask, block_count, i, j + sy, k)
+                                    _set_voxel(mask, block_count, i, j + sy, k + sz)
+                                elif sdf[qi, qj, qk] < sdf[i, j, k]:
+                                    _clear_voxel(mask, block_count, qi, qj, qk)
+                                else:
+                                    _clear_voxel(mask, block_count, i, j, k)
+                                added += 1
+                                if not mask[i, j, k]:
+                                    break
                             if not mask[i, j, k]:
                                 break
-                        if not mask[i, j, k]:
-                            break
         total += added
         if added == 0:
             break
     return total
+
+
+@njit(cache=True, parallel=True)
+def stair_block_counts(mask):
+    """Voxels set in each block of ``STAIR_BLOCK`` along z of ``mask`` (nx, ny, nz) bool: (nx, ny, nb) uint8."""
+    nx, ny, nz = mask.shape
+    counts = np.zeros((nx, ny, (nz + STAIR_BLOCK - 1) // STAIR_BLOCK), np.uint8)
+    for i in prange(nx):
+        for j in range(ny):
+            for k in range(nz):
+                if mask[i, j, k]:
+                    counts[i, j, k // STAIR_BLOCK] += 1
+    return counts
 
 
 def stair_connect(mask: np.ndarray, sdf: np.ndarray, min_fill: float, max_passes: int = 8) -> int:
@@ -354,8 +381,8 @@ def stair_connect(mask: np.ndarray, sdf: np.ndarray, min_fill: float, max_passes
     >>> stair_connect(m, np.ones((3, 3, 1)), 0.0)
     1
     """
-    row_count = np.count_nonzero(mask, axis=2).astype(np.int32)
-    return int(_stair_connect(mask, np.asarray(sdf, dtype=np.float32), np.float32(min_fill), max_passes, row_count))
+    return int(_stair_connect(mask, np.asarray(sdf, dtype=np.float32), np.float32(min_fill), max_passes,
+                              stair_block_counts(mask)))
 
 
 def outer_medial_axis(sdf: np.ndarray, voxel_size: float, threshold: float = -0.5, min_distance: float = 2.0,
