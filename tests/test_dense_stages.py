@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from tests.dense_cases import CUT_H, CUT_SEEDS, cut_case
+from tests.dense_envelope import minimum_into, parabolas_on_lines
 from varoffset_core.grid import VoxelGrid
 from varoffset_core.isosurface import cut_offset_field, face_neighbourhood
-from varoffset_core.lower_envelope import minimum_into, parabolas_on_lines, transform_axis
+from varoffset_core.lower_envelope import transform_axis
 from varoffset_core.offset_field import sphere_union_field
 from varoffset_core.signed_distance import _refine_plane, refine_sweep
 from varoffset_core.surface_samples import SurfaceSamples

@@ -3,7 +3,8 @@
 import numpy as np
 from scipy import ndimage
 
-from varoffset_core.lower_envelope import nearest_seed, parabolas_on_lines, transform_axis
+from tests.dense_envelope import parabolas_on_lines
+from varoffset_core.lower_envelope import nearest_seed, transform_axis
 
 
 def test_nearest_seed_matches_scipy_edt():
