@@ -400,6 +400,28 @@ def _fill_trapped(field, slit, trapped, keys, stored, slit_value) -> int:
     return int(where.size)
 
 
+@njit(cache=True, parallel=True)
+def _keep_below(mask, field, value):
+    """``mask &= field < value`` on all threads, in place (flat arrays, without numpy's temporary mask)."""
+    for f in prange(mask.shape[0]):
+        if mask[f] and not field[f] < value:
+            mask[f] = False
+
+
+@njit(cache=True, parallel=True)
+def _sign_mask(field, below):
+    """``field < 0`` (``below``) or ``field > 0`` of a flat float32 ``field``, on all threads: (n,) bool."""
+    out = np.empty(field.shape[0], np.bool_)
+    for f in prange(field.shape[0]):
+        out[f] = field[f] < 0 if below else field[f] > 0
+    return out
+
+
+def _signs(field, inside: bool):
+    """``field < 0`` (``inside``) or ``field > 0`` of an (nx, ny, nz) C-ordered float32 field: (nx, ny, nz) bool."""
+    return _sign_mask(field.reshape(-1), inside).reshape(field.shape)
+
+
 def cut_offset_field(offset: np.ndarray, medial: np.ndarray | None, voxel_size: float,
                      part_sdf: np.ndarray | None = None, min_fill: float = 0.0,
                      slit_steps: bool = True, overwrite: bool = False) -> CutField:
@@ -441,14 +463,14 @@ def cut_offset_field(offset: np.ndarray, medial: np.ndarray | None, voxel_size: 
         own = overwrite and isinstance(medial, np.ndarray) and medial.dtype == bool and medial.flags.c_contiguous
         slit = medial if own else np.array(medial, dtype=bool, order="C")
         # only medial voxels inside the offset, or less than half a voxel outside it, are cut
-        slit &= field < slit_value
+        _keep_below(slit.reshape(-1), field.reshape(-1), slit_value)
     # The cut changes the field only at the slit and its face-neighbours (a repair turns a corner next to
     # the cut into slit, or gives slit corners back): their offset is kept here, not a copy of the grid.
     keys = face_neighbourhood(np.flatnonzero(slit.reshape(-1)), field.shape)
     stored = field.reshape(-1)[keys]
     field[slit] = slit_value
     filled = 0
-    trapped = trapped_mask(field > 0, overwrite=True)
+    trapped = trapped_mask(_signs(field, inside=False), overwrite=True)
     if trapped is not None:
         filled = _fill_trapped(field, slit, trapped, keys, stored, slit_value)
     del trapped
@@ -457,12 +479,12 @@ def cut_offset_field(offset: np.ndarray, medial: np.ndarray | None, voxel_size: 
         _well_compose(field, slit, keys, stored, np.asarray(part_sdf, dtype=np.float32), np.float32(min_fill),
                       slit_value, near_cut, bool(slit_steps))
         # a repair can close a slit piece off from the outside: fill those back too
-        trapped = trapped_mask(field > 0, overwrite=True)
+        trapped = trapped_mask(_signs(field, inside=False), overwrite=True)
         if trapped is not None:
             filled += _fill_trapped(field, slit, trapped, keys, stored, slit_value)
         del trapped
         _raise_slit_neighbours(field, slit, h * np.float32(SLIT_NEIGHBOUR_VOXELS))
-    return CutField(field, slit, filled, count_regions(field < 0, overwrite=True))
+    return CutField(field, slit, filled, count_regions(_signs(field, inside=True), overwrite=True))
 
 
 @njit(cache=True, parallel=True)

@@ -324,7 +324,7 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
         report(progress, "medial_axis", 0.0)
         medial = outer_medial_axis(part_sdf, h, params.medial_threshold, min_distance,
                                    connect_stairs=params.stair_connect)
-        candidates = int(medial.sum())
+        candidates = int(np.count_nonzero(medial))
         # held a bit a voxel until the cut: the offset field's label grids are the run's largest
         medial = pack_mask(medial)
         report(progress, "medial_axis", 1.0)
@@ -369,7 +369,7 @@ def compute_offset(mesh_or_path, params: OffsetParams | None = None, progress=No
     del offset
     medial_enabled = medial is not None
     del medial
-    slit_voxels = int(cut.slit.sum()) if medial_enabled else 0
+    slit_voxels = int(np.count_nonzero(cut.slit)) if medial_enabled else 0
     field, slit = cut.field, cut.slit
     cut = cut._replace(field=None, slit=None)
     grids = {"part_sdf": part_sdf, "medial_axis": slit, "offset_field": field} if keep_grids else {}
