@@ -245,6 +245,15 @@ def _clear_voxel(mask, block_count, i, j, k):
     block_count[i, j, k // STAIR_BLOCK] -= 1
 
 
+@njit(cache=True, inline="always")
+def _drop_nearer(mask, block_count, sdf, i, j, k, qi, qj, qk):
+    """Cut the step between voxels p = (i, j, k) and q by dropping whichever of them is nearer the part."""
+    if sdf[qi, qj, qk] < sdf[i, j, k]:
+        _clear_voxel(mask, block_count, qi, qj, qk)
+    else:
+        _clear_voxel(mask, block_count, i, j, k)
+
+
 @njit(cache=True)
 def _stair_connect(mask, sdf, min_fill, max_passes, block_count):
     """The passes of ``stair_connect``, in place; returns the steps resolved.
@@ -295,10 +304,8 @@ def _stair_connect(mask, sdf, min_fill, max_passes, block_count):
                                     # cut the step by dropping whichever of p and q is nearer the part
                                     if sdf[fi, fj, fk] >= min_fill:
                                         _set_voxel(mask, block_count, fi, fj, fk)
-                                    elif sdf[qi, qj, qk] < sdf[i, j, k]:
-                                        _clear_voxel(mask, block_count, qi, qj, qk)
                                     else:
-                                        _clear_voxel(mask, block_count, i, j, k)
+                                        _drop_nearer(mask, block_count, sdf, i, j, k, qi, qj, qk)
                                     added += 1
                                     # p was dropped: its other contacts no longer matter
                                     if not mask[i, j, k]:
@@ -329,10 +336,8 @@ def _stair_connect(mask, sdf, min_fill, max_passes, block_count):
                                 elif sdf[i, j + sy, k] >= min_fill and sdf[i, j + sy, k + sz] >= min_fill:
                                     _set_voxel(mask, block_count, i, j + sy, k)
                                     _set_voxel(mask, block_count, i, j + sy, k + sz)
-                                elif sdf[qi, qj, qk] < sdf[i, j, k]:
-                                    _clear_voxel(mask, block_count, qi, qj, qk)
                                 else:
-                                    _clear_voxel(mask, block_count, i, j, k)
+                                    _drop_nearer(mask, block_count, sdf, i, j, k, qi, qj, qk)
                                 added += 1
                                 if not mask[i, j, k]:
                                     break
