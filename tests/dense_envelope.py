@@ -30,7 +30,7 @@ def _line_pass(line_a, line_b, pos, val, lab, starts, n, values, labels):
             labels[a, b, x] = out_lab[x]
 
 
-def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, dtype=np.float32, out=None):
+def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, dtype=np.float32):
     """First pass for parabolas whose vertices lie on grid lines, between nodes.
 
     Parameters
@@ -49,9 +49,7 @@ def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, 
     labels : (m,) int
         Labels carried along.
     dtype : numpy dtype
-        Of the returned values (when ``out`` is not given).
-    out : (values, labels) pair of C-ordered arrays of ``shape``, optional
-        Buffers to fill instead of allocating (a spent pair can be reused).
+        Of the returned values.
 
     Returns
     -------
@@ -61,13 +59,7 @@ def parabolas_on_lines(shape, axis: int, line_index, positions, values, labels, 
         Label of the minimising parabola, -1 where none.
     """
     shape = tuple(int(s) for s in shape)
-    if out is None:
-        out_values, out_labels = np.empty(shape, dtype=dtype), np.empty(shape, dtype=np.int32)
-    else:
-        out_values, out_labels = out
-        if not (out_values.flags.c_contiguous and out_labels.flags.c_contiguous and out_values.shape == shape
-                and out_labels.shape == shape and out_labels.dtype == np.int32):
-            raise ValueError(f"out must be two C-ordered arrays of shape {shape} (values, int32 labels)")
+    out_values, out_labels = np.empty(shape, dtype=dtype), np.empty(shape, dtype=np.int32)
     parallel_fill(out_values.reshape(-1), np.inf)
     parallel_fill(out_labels.reshape(-1), np.int32(-1))
     others = [a for a in range(3) if a != axis]
