@@ -103,8 +103,19 @@ def _quadric_error(q, x, y, z):
 
 
 @njit(cache=True, inline="always")
+def _edge_quadric(Q, u, v):
+    """The summed quadric of vertices u and v of ``Q`` (n, 10), as a 10-tuple.
+
+    A tuple and not a scratch array: numba counts a reference for every array bound to a parameter of an
+    inlined helper, at a cost (an atomic add and subtract) that the millions of pushes and pops would pay.
+    """
+    return (Q[u, 0] + Q[v, 0], Q[u, 1] + Q[v, 1], Q[u, 2] + Q[v, 2], Q[u, 3] + Q[v, 3], Q[u, 4] + Q[v, 4],
+            Q[u, 5] + Q[v, 5], Q[u, 6] + Q[v, 6], Q[u, 7] + Q[v, 7], Q[u, 8] + Q[v, 8], Q[u, 9] + Q[v, 9])
+
+
+@njit(cache=True, inline="always")
 def _placement(q, V, a, b):
-    """Position minimising the quadric ``q`` (10,) near the edge (a, b) of ``V`` (n, 3), and its error."""
+    """Position minimising the quadric ``q`` (a 10-tuple) near the edge (a, b) of ``V`` (n, 3), and its error."""
     a00, a01, a02, a11, a12, a22 = q[0], q[1], q[2], q[4], q[5], q[7]
     det = a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02) + a02 * (a01 * a12 - a11 * a02)
     scale = (a00 + a11 + a22) / 3.0
@@ -191,6 +202,9 @@ def _entry_current(k, t, vertex_alive, version):
     lo, hi = _key_ends(k)
     return vertex_alive[lo] and vertex_alive[hi] and (t >> TRIES_BITS) == version[lo] + version[hi]
 
+
+# columns of the (n, 2) face-reference spans: vertex v's faces are ref_face[span[v, START]:][:span[v, COUNT]]
+START, COUNT = 0, 1
 
 KEY, TAG, NEXT = 0, 1, 2
 FREE = NEXT  # an entry is in a bucket's list or in the free list, never in both, so one link serves both
@@ -291,11 +305,9 @@ def _queue_pop(queue, head):
 
 
 @njit(cache=True, inline="always")
-def _push_edge(Q, W, V, version, max_sq, edge_q, queue, head, floor, u, v):
-    """Queue the collapse of edge (u, v) if its quadric error is within the bound (``edge_q``: (10,) scratch)."""
-    for i in range(10):
-        edge_q[i] = Q[u, i] + Q[v, i]
-    x, y, z, e = _placement(edge_q, V, u, v)
+def _push_edge(Q, W, V, version, max_sq, queue, head, floor, u, v):
+    """Queue the collapse of edge (u, v) if its quadric error is within the bound."""
+    x, y, z, e = _placement(_edge_quadric(Q, u, v), V, u, v)
     if e <= max_sq * (W[u] + W[v]):
         lo = min(u, v)
         hi = max(u, v)
@@ -310,27 +322,28 @@ def _face_normal(V, F, f):
 
 
 @njit(cache=True)
-def _rebuild_refs(faces, face_alive, ref_face, tstart, tcount):
-    """Write the live faces around each vertex into ``ref_face`` (vertex v's at tstart[v], tcount[v] of them).
+def _rebuild_refs(faces, face_alive, ref_face, span):
+    """Write the live faces around each vertex into ``ref_face``: vertex v's ``span[v, COUNT]`` of them from
+    ``span[v, START]`` on (``span``: (n, 2) int64).
 
     In place, so that the arrays of the collapse loop are never replaced; returns the entries used.
     """
-    tcount[:] = 0
+    span[:, COUNT] = 0
     for f in range(faces.shape[0]):
         if face_alive[f]:
             for c in range(3):
-                tcount[faces[f, c]] += 1
+                span[faces[f, c], COUNT] += 1
     total = 0
-    for v in range(tstart.shape[0]):
-        tstart[v] = total
-        total += tcount[v]
-        tcount[v] = 0
+    for v in range(span.shape[0]):
+        span[v, START] = total
+        total += span[v, COUNT]
+        span[v, COUNT] = 0
     for f in range(faces.shape[0]):
         if face_alive[f]:
             for c in range(3):
                 v = faces[f, c]
-                ref_face[tstart[v] + tcount[v]] = f
-                tcount[v] += 1
+                ref_face[span[v, START] + span[v, COUNT]] = f
+                span[v, COUNT] += 1
     return total
 
 
@@ -352,7 +365,7 @@ def _tri_quality(ax, ay, az, bx, by, bz, cx, cy, cz, twice_area):
 
 @njit(cache=True, inline="always")
 def _fan_faces_cross(P, I, s, t):
-    """Whether new fan faces s and t (corners ``P`` (k, 3, 3) mm, ids ``I`` (k, 3)) cross."""
+    """Whether new fan faces s and t (corners ``P[:, :3]`` (k, 3, 3) mm, ids ``I`` (k, 3)) cross."""
     return corners_cross(P[s, 0, 0], P[s, 0, 1], P[s, 0, 2], P[s, 1, 0], P[s, 1, 1], P[s, 1, 2],
                          P[s, 2, 0], P[s, 2, 1], P[s, 2, 2], I[s, 0], I[s, 1], I[s, 2],
                          P[t, 0, 0], P[t, 0, 1], P[t, 0, 2], P[t, 1, 0], P[t, 1, 1], P[t, 1, 2],
@@ -369,14 +382,14 @@ def _fan_face_crosses(P, I, s, V, g0, g1, g2):
 
 
 @njit(cache=True, inline="always")
-def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_a, nb, n_b, max_error,
-               fan_ids, fan_pts, fan_n, stats):
-    """Shape checks of moving a and b to (x, y, z) mm: returns (ok, worst new quality).
+def _fan_check(x, y, z, a, b, V, F, ref_face, span, face_alive, rings, n_a, n_b, max_error, fan_ids, fan):
+    """Shape checks of moving a and b to (x, y, z) mm: returns (first failure, worst new quality).
 
-    Checks every face around a and b but the two on the edge, as it would be after the move, and counts
-    the first failure in ``stats``. Fills ``fan_ids`` (k, 3), ``fan_pts`` (k, 3, 3) mm and ``fan_n``
-    (k, 3) with the new faces' corners and unit normals. The worst quality is that of the new faces
-    worse than before (1.0 if none is).
+    Checks every face around a and b but the two on the edge, as it would be after the move; the failure is
+    the ``STAT_*`` slot of the first check that fails, -1 if all pass. Fills ``fan_ids`` (k, 3) with the new
+    faces' corners and ``fan`` (k, 4, 3) with their corner positions (mm) and, in row 3, their unit normals.
+    The worst quality is that of the new faces worse than before (1.0 if none is). ``rings`` (2, MAX_VALENCE)
+    holds the neighbours of a (n_a of them) and of b (n_b).
     """
     n_fan = 0
     folded = False
@@ -386,7 +399,7 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
     avg_x, avg_y, avg_z = 0.0, 0.0, 0.0
     for end in range(2):
         v = a if end == 0 else b
-        for r in range(tstart[v], tstart[v] + tcount[v]):
+        for r in range(span[v, START], span[v, START] + span[v, COUNT]):
             f = ref_face[r]
             if not face_alive[f]:
                 continue
@@ -398,7 +411,7 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
     for end in range(2):
         v = a if end == 0 else b
         other = b if end == 0 else a
-        for r in range(tstart[v], tstart[v] + tcount[v]):
+        for r in range(span[v, START], span[v, START] + span[v, COUNT]):
             f = ref_face[r]
             if not face_alive[f]:
                 continue
@@ -417,59 +430,54 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
             lo = np.sqrt(ox * ox + oy * oy + oz * oz)
             ln = np.sqrt(nx * nx + ny * ny + nz * nz)
             if lo == 0.0 or ln <= 1e-12 * lo:
-                stats[STAT_DEGENERATE] += 1
-                return False, worst_quality
+                return STAT_DEGENERATE, worst_quality
             # the new vertex's distance to this face's plane: the quadric's RMS over all merged faces
             # lets it slide off a small face that turns sharply (the end of a slit)
             offset = (ox * (x - V[v, 0]) + oy * (y - V[v, 1]) + oz * (z - V[v, 2])) / lo
             if abs(offset) > OFF_PLANE_FACTOR * max_error:
-                stats[STAT_OFF_PLANE] += 1
-                return False, worst_quality
+                return STAT_OFF_PLANE, worst_quality
             old_quality = _tri_quality(q0x, q0y, q0z, q1x, q1y, q1z, q2x, q2y, q2z, lo)
             if old_quality < SLIVER_QUALITY:
                 reference = (avg_x * nx + avg_y * ny + avg_z * nz) < FLIP_COS * avg_len * ln
             else:
                 reference = (ox * nx + oy * ny + oz * nz) < FLIP_COS * lo * ln
             if reference:
-                stats[STAT_FLIPPED] += 1
-                return False, worst_quality
+                return STAT_FLIPPED, worst_quality
             new_quality = _tri_quality(p0x, p0y, p0z, p1x, p1y, p1z, p2x, p2y, p2z, ln)
             if new_quality < DEGENERATE_QUALITY:
-                stats[STAT_DEGENERATE] += 1
-                return False, worst_quality
+                return STAT_DEGENERATE, worst_quality
             if new_quality < worst_quality and new_quality < old_quality:
                 worst_quality = new_quality
             fan_ids[n_fan, 0] = a if i0 == b else i0
             fan_ids[n_fan, 1] = a if i1 == b else i1
             fan_ids[n_fan, 2] = a if i2 == b else i2
-            fan_pts[n_fan, 0, 0], fan_pts[n_fan, 0, 1], fan_pts[n_fan, 0, 2] = p0x, p0y, p0z
-            fan_pts[n_fan, 1, 0], fan_pts[n_fan, 1, 1], fan_pts[n_fan, 1, 2] = p1x, p1y, p1z
-            fan_pts[n_fan, 2, 0], fan_pts[n_fan, 2, 1], fan_pts[n_fan, 2, 2] = p2x, p2y, p2z
+            fan[n_fan, 0, 0], fan[n_fan, 0, 1], fan[n_fan, 0, 2] = p0x, p0y, p0z
+            fan[n_fan, 1, 0], fan[n_fan, 1, 1], fan[n_fan, 1, 2] = p1x, p1y, p1z
+            fan[n_fan, 2, 0], fan[n_fan, 2, 1], fan[n_fan, 2, 2] = p2x, p2y, p2z
             nx /= ln
             ny /= ln
             nz /= ln
-            fan_n[n_fan, 0], fan_n[n_fan, 1], fan_n[n_fan, 2] = nx, ny, nz
+            fan[n_fan, 3, 0], fan[n_fan, 3, 1], fan[n_fan, 3, 2] = nx, ny, nz
             # A fold (two new faces more than 120° apart) is where new faces can cross; only then are the
             # quadratic crossing tests below run.
             if not folded:
                 for t in range(n_fan):
-                    if fan_n[t, 0] * nx + fan_n[t, 1] * ny + fan_n[t, 2] * nz < FOLD_COS:
+                    if fan[t, 3, 0] * nx + fan[t, 3, 1] * ny + fan[t, 3, 2] * nz < FOLD_COS:
                         folded = True
                         break
             n_fan += 1
     if not folded:
-        return True, worst_quality
+        return -1, worst_quality
     for s1 in range(n_fan):
         for s2 in range(s1 + 1, n_fan):
-            if _fan_faces_cross(fan_pts, fan_ids, s1, s2):
-                stats[STAT_CROSSING] += 1
-                return False, worst_quality
+            if _fan_faces_cross(fan, fan_ids, s1, s2):
+                return STAT_CROSSING, worst_quality
     # and against the faces of the ring around the fan (the neighbours' faces that touch neither a nor b)
     for s3 in range(n_a + n_b):
-        w = na[s3] if s3 < n_a else nb[s3 - n_a]
+        w = rings[0, s3] if s3 < n_a else rings[1, s3 - n_a]
         if w == a or w == b:
             continue
-        for r in range(tstart[w], tstart[w] + tcount[w]):
+        for r in range(span[w, START], span[w, START] + span[w, COUNT]):
             g = ref_face[r]
             if not face_alive[g]:
                 continue
@@ -477,10 +485,9 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_
             if g0 == a or g0 == b or g1 == a or g1 == b or g2 == a or g2 == b:
                 continue
             for s1 in range(n_fan):
-                if _fan_face_crosses(fan_pts, fan_ids, s1, V, g0, g1, g2):
-                    stats[STAT_CROSSING] += 1
-                    return False, worst_quality
-    return True, worst_quality
+                if _fan_face_crosses(fan, fan_ids, s1, V, g0, g1, g2):
+                    return STAT_CROSSING, worst_quality
+    return -1, worst_quality
 
 
 @njit(cache=True, nogil=True)
@@ -522,17 +529,17 @@ def vertex_quadrics(V, F):
 
 
 @njit(cache=True, inline="always")
-def _collect_ring(v, other, F, ref_face, tstart, tcount, face_alive, ring, shared):
+def _collect_ring(v, other, F, ref_face, span, face_alive, rings, end, shared):
     """The distinct neighbours of vertex v, and its live faces that also hold vertex ``other``.
 
-    Writes the neighbours into ``ring`` (in the order met, ``other`` among them) and the faces into
-    ``shared``; returns (neighbours, shared faces). Both scratch arrays hold ``MAX_VALENCE`` entries,
+    Writes the neighbours into row ``end`` of ``rings`` (2, MAX_VALENCE) (in the order met, ``other`` among
+    them) and the faces into ``shared``; returns (neighbours, shared faces). Both hold ``MAX_VALENCE`` entries,
     enough since the caller checked that v's face references are fewer. On the edge (a, b) of a closed
     two-manifold, both ends find the same two shared faces.
     """
     n_ring = 0
     n_shared = 0
-    for r in range(tstart[v], tstart[v] + tcount[v]):
+    for r in range(span[v, START], span[v, START] + span[v, COUNT]):
         f = ref_face[r]
         if not face_alive[f]:
             continue
@@ -545,20 +552,20 @@ def _collect_ring(v, other, F, ref_face, tstart, tcount, face_alive, ring, share
                 # a linear search: rings hold a handful of vertices, a mark array would need clearing
                 seen = False
                 for t in range(n_ring):
-                    if ring[t] == w:
+                    if rings[end, t] == w:
                         seen = True
                         break
                 if not seen:
-                    ring[n_ring] = w
+                    rings[end, n_ring] = w
                     n_ring += 1
     return n_ring, n_shared
 
 
 @njit(cache=True, inline="always")
-def _link_condition(a, b, F, shared, na, n_a, nb, n_b):
+def _link_condition(a, b, F, shared, rings, n_a, n_b):
     """Whether collapsing edge (a, b) keeps a closed two-manifold one (Dey et al.'s link condition).
 
-    The rings ``na`` (n_a) of a and ``nb`` (n_b) of b may share only the opposite corners of the two faces
+    The rings of a (``rings[0, :n_a]``) and of b (``rings[1, :n_b]``) may share only the opposite corners of the two faces
     on the edge (``shared[0]``, ``shared[1]``); with a third common neighbour c, the edge from the merged
     vertex to c would carry the faces of both (ac and bc), four faces on one edge. The merged vertex keeps n_a + n_b - 4 neighbours (each ring
     holds the other end, and the two opposite corners are counted in both), which must be at least 3.
@@ -568,11 +575,11 @@ def _link_condition(a, b, F, shared, na, n_a, nb, n_b):
     opposite1 = F[shared[1], 0] + F[shared[1], 1] + F[shared[1], 2] - a - b
     common = 0
     for s in range(n_a):
-        v = na[s]
+        v = rings[0, s]
         if v == b:
             continue
         for t in range(n_b):
-            if nb[t] == v:
+            if rings[1, t] == v:
                 common += 1
                 if v != opposite0 and v != opposite1:
                     return False
@@ -603,8 +610,7 @@ def _requeue(queue, head, cost, edge_key, version, a, b, tries, floor):
 
 
 @njit(cache=True, inline="always")
-def _collapse(a, b, x, y, z, qsum, shared, V, F, Q, W, face_alive, vertex_alive, version, ref_face, tstart, tcount,
-              ref_used):
+def _collapse(a, b, x, y, z, shared, V, F, Q, W, face_alive, vertex_alive, version, ref_face, span, ref_used):
     """Merge vertex b into a at (x, y, z) mm: the two faces on the edge die, b's faces take a.
 
     a's face references are written anew at the end of ``ref_face`` (its live faces, then b's), so no list
@@ -613,12 +619,12 @@ def _collapse(a, b, x, y, z, qsum, shared, V, F, Q, W, face_alive, vertex_alive,
     """
     face_alive[shared[0]] = False
     face_alive[shared[1]] = False
-    if ref_used + tcount[a] + tcount[b] > ref_face.shape[0]:
-        ref_used = _rebuild_refs(F, face_alive, ref_face, tstart, tcount)
+    if ref_used + span[a, COUNT] + span[b, COUNT] > ref_face.shape[0]:
+        ref_used = _rebuild_refs(F, face_alive, ref_face, span)
     start = ref_used
     for end in range(2):
         v = a if end == 0 else b
-        for r in range(tstart[v], tstart[v] + tcount[v]):
+        for r in range(span[v, START], span[v, START] + span[v, COUNT]):
             f = ref_face[r]
             if not face_alive[f]:
                 continue
@@ -627,13 +633,13 @@ def _collapse(a, b, x, y, z, qsum, shared, V, F, Q, W, face_alive, vertex_alive,
                     F[f, c] = a
             ref_face[ref_used] = f
             ref_used += 1
-    tstart[a] = start
-    tcount[a] = ref_used - start
-    tcount[b] = 0
+    span[a, START] = start
+    span[a, COUNT] = ref_used - start
+    span[b, COUNT] = 0
     V[a, 0], V[a, 1], V[a, 2] = x, y, z
     # the merged vertex stands for the original faces of both: the quadrics and areas add
     for i in range(10):
-        Q[a, i] = qsum[i]
+        Q[a, i] += Q[b, i]
     W[a] += W[b]
     vertex_alive[b] = False
     version[a] += 1
@@ -642,30 +648,30 @@ def _collapse(a, b, x, y, z, qsum, shared, V, F, Q, W, face_alive, vertex_alive,
 
 
 @njit(cache=True, inline="always")
-def _requeue_around(a, b, na, n_a, nb, n_b, vertex_alive, locked, Q, W, V, version, max_sq, edge_q, queue, head,
-                    floor):
-    """Queue afresh the edges from the merged vertex a to the old neighbours of a and b (rings ``na``, ``nb``).
+def _requeue_around(a, b, rings, n_a, n_b, vertex_alive, locked, Q, W, V, version, max_sq, queue, head, floor):
+    """Queue afresh the edges from the merged vertex a to the old neighbours of a and b (``rings[0, :n_a]``,
+    ``rings[1, :n_b]``).
 
     The two opposite corners of the edge are in both rings and so are queued twice, with the same key and
     tag (after a collapse the copy pops as stale; after a refusal it is tried once more). Locked vertices
     (the seam) stay unqueued.
     """
     for s in range(n_a + n_b):
-        v = na[s] if s < n_a else nb[s - n_a]
+        v = rings[0, s] if s < n_a else rings[1, s - n_a]
         if v == a or v == b or not vertex_alive[v] or locked[v]:
             continue
-        _push_edge(Q, W, V, version, max_sq, edge_q, queue, head, floor, a, v)
+        _push_edge(Q, W, V, version, max_sq, queue, head, floor, a, v)
 
 
 @njit(cache=True, inline="always")
-def _queue_edges(F, locked, Q, W, V, version, max_sq, edge_q, queue, head, floor):
+def _queue_edges(F, locked, Q, W, V, version, max_sq, queue, head, floor):
     """Queue every edge of faces ``F`` (each once, from the corner pair with a < b) whose ends are not locked."""
     for f in range(F.shape[0]):
         for c in range(3):
             a = F[f, c]
             b = F[f, (c + 1) % 3]
             if a < b and not locked[a] and not locked[b]:
-                _push_edge(Q, W, V, version, max_sq, edge_q, queue, head, floor, a, b)
+                _push_edge(Q, W, V, version, max_sq, queue, head, floor, a, b)
 
 
 @njit(cache=True)
@@ -767,13 +773,12 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     face_alive = np.ones(m, np.bool_)
     vertex_alive = np.ones(n, np.bool_)
     version = np.zeros(n, np.int64)
-    # Vertex v's faces are ref_face[tstart[v] : tstart[v] + tcount[v]], dead faces included until the next
+    # Vertex v's faces are ref_face[span[v, START]:][:span[v, COUNT]], dead faces included until the next
     # rebuild. 3m references to begin with; the other 3m take the lists that collapses append. int32: a face
     # index fits (a mesh of 2^31 / 6 faces would need some 50 GB here), and it is 24 B a face less than int64.
     ref_face = np.empty(6 * m, np.int32)
-    tstart = np.empty(n, np.int64)
-    tcount = np.empty(n, np.int64)
-    ref_used = _rebuild_refs(F, face_alive, ref_face, tstart, tcount)
+    span = np.empty((n, 2), np.int64)
+    ref_used = _rebuild_refs(F, face_alive, ref_face, span)
 
     # A closed mesh has 1.5 edges per face, each with one current entry; 3m leaves room for stale ones, and
     # the margin for the pushes of one collapse (two rings and a requeue).
@@ -784,21 +789,17 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     # of flat regions.
     total_area = W.sum() / 3.0
     floor = 1e-12 * max_error * max_error * max(total_area, 1e-300) / max(m, 1)
-    qsum = np.empty(10)
-    edge_q = np.empty(10)
     max_sq = max_error * max_error
-    _queue_edges(F, locked, Q, W, V, version, max_sq, edge_q, queue, head, floor)
+    _queue_edges(F, locked, Q, W, V, version, max_sq, queue, head, floor)
 
     live = m
     worst = 0.0
     stats = np.zeros(N_STATS, np.int64)
     # scratch for one collapse: the rings of a and b, the faces on the edge, the new fan's corners and normals
-    na = np.empty(MAX_VALENCE, np.int64)
-    nb = np.empty(MAX_VALENCE, np.int64)
+    rings = np.empty((2, MAX_VALENCE), np.int64)
     shared = np.empty(MAX_VALENCE, np.int64)
     fan_ids = np.empty((MAX_VALENCE, 3), np.int64)
-    fan_pts = np.empty((MAX_VALENCE, 3, 3))
-    fan_n = np.empty((MAX_VALENCE, 3))
+    fan = np.empty((MAX_VALENCE, 4, 3))
     while live > target:
         if head[USED] + QUEUE_MARGIN > cap:
             _compact_queue(queue, head, vertex_alive, version)
@@ -812,8 +813,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
         tries = edge_tag & TRIES_MASK
         if not _entry_current(edge_key, edge_tag, vertex_alive, version):
             continue
-        for i in range(10):
-            qsum[i] = Q[a, i] + Q[b, i]
+        qsum = _edge_quadric(Q, a, b)
         x, y, z, e = _placement(qsum, V, a, b)
         # e / (W[a] + W[b]) is the mean squared distance to the merged planes, so this bounds the RMS
         if e > max_sq * (W[a] + W[b]):
@@ -823,13 +823,13 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
         cost_now = max(e, 2.0 * floor)
         # on a two-manifold a vertex has as many neighbours as faces, so the face references (dead ones
         # included) bound both rings and the new fan, whose scratch arrays are MAX_VALENCE long
-        if tcount[a] + tcount[b] >= MAX_VALENCE:
+        if span[a, COUNT] + span[b, COUNT] >= MAX_VALENCE:
             continue
-        n_a, n_shared = _collect_ring(a, b, F, ref_face, tstart, tcount, face_alive, na, shared)
+        n_a, n_shared = _collect_ring(a, b, F, ref_face, span, face_alive, rings, 0, shared)
         if n_shared != 2:
             continue
-        n_b, _ = _collect_ring(b, a, F, ref_face, tstart, tcount, face_alive, nb, shared)
-        if not _link_condition(a, b, F, shared, na, n_a, nb, n_b):
+        n_b, _ = _collect_ring(b, a, F, ref_face, span, face_alive, rings, 1, shared)
+        if not _link_condition(a, b, F, shared, rings, n_a, n_b):
             stats[STAT_LINK_REFUSALS] += 1
             _requeue(queue, head, RETRY_FACTOR * cost_now, edge_key, version, a, b, tries, floor)
             continue
@@ -847,11 +847,13 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
                 ce = max(_quadric_error(qsum, cx, cy, cz), 0.0)
                 if ce > max_sq * (W[a] + W[b]):
                     continue
-            ok, worst_quality = _fan_check(cx, cy, cz, a, b, V, F, ref_face, tstart, tcount, face_alive, na, n_a,
-                                           nb, n_b, max_error, fan_ids, fan_pts, fan_n, stats)
+            failure, worst_quality = _fan_check(cx, cy, cz, a, b, V, F, ref_face, span, face_alive, rings, n_a,
+                                                n_b, max_error, fan_ids, fan)
+            ok = failure < 0
             if ok:
                 x, y, z, e = cx, cy, cz, ce
                 break
+            stats[failure] += 1
         if not ok:
             stats[STAT_SHAPE_REFUSALS] += 1
             _requeue(queue, head, RETRY_FACTOR * cost_now, edge_key, version, a, b, tries, floor)
@@ -864,14 +866,13 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
             _requeue(queue, head, max(penalised, RETRY_FACTOR * cost_now), edge_key, version, a, b, tries, floor)
             continue
         stats[STAT_COLLAPSES] += 1
-        ref_used = _collapse(a, b, x, y, z, qsum, shared, V, F, Q, W, face_alive, vertex_alive, version, ref_face,
-                             tstart, tcount, ref_used)
+        ref_used = _collapse(a, b, x, y, z, shared, V, F, Q, W, face_alive, vertex_alive, version, ref_face, span,
+                             ref_used)
         live -= 2
         err = np.sqrt(e / W[a])
         if err > worst:
             worst = err
-        _requeue_around(a, b, na, n_a, nb, n_b, vertex_alive, locked, Q, W, V, version, max_sq, edge_q, queue,
-                        head, floor)
+        _requeue_around(a, b, rings, n_a, n_b, vertex_alive, locked, Q, W, V, version, max_sq, queue, head, floor)
     stats[STAT_QUEUE_LEFT] = head[QUEUED]
     out_v, out_f, remap, out_q, out_w = _compact_mesh(V, F, Q, W, face_alive, live)
     return out_v, out_f, worst, stats, remap, out_q, out_w
