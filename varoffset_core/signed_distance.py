@@ -564,6 +564,10 @@ def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, ac
     own = np.empty(nz, here.dtype)
     own_tries_all = np.empty(nz, here.dtype)
     seen = np.empty(27, here.dtype)
+    # the up to nine neighbouring rows (own row included) of the current row, copied once per row: the node
+    # loop below reads them without taking a view of a plane per neighbouring row and node, which numba
+    # counts references for
+    neighbour_rows = np.empty((9, nz), here.dtype)
     which = np.empty(9, np.int64)
     starts = np.empty(9, np.int64)
     # a changed id has its sign bit set (x >> 31 is -1); or-ed with -1, every neighbour counts
@@ -599,6 +603,7 @@ def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, ac
                 differs[k] |= ((x & TRIANGLE_BITS) ^ own[k]) & ((x >> 31) | own_tries_all[k])
             for k in range(nz):
                 x = other[k]
+                neighbour_rows[r, k] = x
                 differs[k] |= ((x & TRIANGLE_BITS) ^ own[k]) & ((x >> 31) | own_tries_all[k])
             for k in range(1, nz):
                 x = other[k - 1]
@@ -616,14 +621,13 @@ def _refine_plane(dist, tris, origin, h, shape, limit, i, below, here, above, ac
                 tries_all = own_tries_all[k] != 0
                 n_seen = 0
                 for r in range(n_rows):
-                    other = _plane_row(which[r], below, here, above, starts[r], nz)
                     for kk in range(max(k - 1, 0), min(k + 2, nz)):
-                        cand = other[kk] & TRIANGLE_BITS
+                        cand = neighbour_rows[r, kk] & TRIANGLE_BITS
                         if cand == best_tri:
                             continue
                         # an unchanged neighbour's triangle cannot win, but the node's own one can come
                         # back once another took its place (its exact distance is below the stored one)
-                        if other[kk] >= 0 and not tries_all and cand != own[k]:
+                        if neighbour_rows[r, kk] >= 0 and not tries_all and cand != own[k]:
                             continue
                         # each distinct triangle once: neighbours mostly share a few
                         repeat = False
