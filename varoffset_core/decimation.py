@@ -197,10 +197,15 @@ def _edge_tag(version, lo, hi, tries):
 
 
 @njit(cache=True, inline="always")
-def _entry_current(k, t, vertex_alive, version):
-    """Whether queue entry (key k, tag t) still stands for a live edge at its current versions."""
+def _entry_current(k, t, version):
+    """Whether queue entry (key k, tag t) still stands for a live edge at its current versions.
+
+    The versions alone tell: a collapse bumps both of its ends' versions (so every entry pushed before it at
+    the vertex that dies is stale from then on) and a dead vertex is in no live face, so in no ring, and is
+    never pushed again.
+    """
     lo, hi = _key_ends(k)
-    return vertex_alive[lo] and vertex_alive[hi] and (t >> TRIES_BITS) == version[lo] + version[hi]
+    return (t >> TRIES_BITS) == version[lo] + version[hi]
 
 
 # columns of the (n, 2) face-reference spans: vertex v's faces are ref_face[span[v, START]:][:span[v, COUNT]]
@@ -228,8 +233,8 @@ def _new_queue(capacity):
 
 
 @njit(cache=True)
-def _compact_queue(queue, head, vertex_alive, version):
-    """Drop the stale entries of the queue in place (those of dead vertices or out-of-date versions).
+def _compact_queue(queue, head, version):
+    """Drop the stale entries of the queue in place (those whose versions are out of date).
 
     Every edge has at most two entries that are not stale (``_requeue_around`` can push an edge from both
     rings), so with room for three entries per face (two per edge of a closed mesh) the queue never needs
@@ -245,7 +250,7 @@ def _compact_queue(queue, head, vertex_alive, version):
         slot = head[bucket]
         while slot >= 0:
             k = queue[KEY, slot]
-            if _entry_current(k, queue[TAG, slot], vertex_alive, version):
+            if _entry_current(k, queue[TAG, slot], version):
                 keep_key[n_keep] = k
                 keep_tag[n_keep] = queue[TAG, slot]
                 keep_bucket[n_keep] = bucket
@@ -610,7 +615,7 @@ def _requeue(queue, head, cost, edge_key, version, a, b, tries, floor):
 
 
 @njit(cache=True, inline="always")
-def _collapse(a, b, x, y, z, shared, V, F, Q, W, face_alive, vertex_alive, version, ref_face, span, ref_used):
+def _collapse(a, b, x, y, z, shared, V, F, Q, W, face_alive, version, ref_face, span, ref_used):
     """Merge vertex b into a at (x, y, z) mm: the two faces on the edge die, b's faces take a.
 
     a's face references are written anew at the end of ``ref_face`` (its live faces, then b's), so no list
@@ -641,24 +646,23 @@ def _collapse(a, b, x, y, z, shared, V, F, Q, W, face_alive, vertex_alive, versi
     for i in range(10):
         Q[a, i] += Q[b, i]
     W[a] += W[b]
-    vertex_alive[b] = False
     version[a] += 1
     version[b] += 1
     return ref_used
 
 
 @njit(cache=True, inline="always")
-def _requeue_around(a, b, rings, n_a, n_b, vertex_alive, locked, Q, W, V, version, max_sq, queue, head, floor):
+def _requeue_around(a, b, rings, n_a, n_b, locked, Q, W, V, version, max_sq, queue, head, floor):
     """Queue afresh the edges from the merged vertex a to the old neighbours of a and b (``rings[0, :n_a]``,
     ``rings[1, :n_b]``).
 
     The two opposite corners of the edge are in both rings and so are queued twice, with the same key and
     tag (after a collapse the copy pops as stale; after a refusal it is tried once more). Locked vertices
-    (the seam) stay unqueued.
+    (the seam) stay unqueued. The rings were collected from live faces, so they hold no dead vertex.
     """
     for s in range(n_a + n_b):
         v = rings[0, s] if s < n_a else rings[1, s - n_a]
-        if v == a or v == b or not vertex_alive[v] or locked[v]:
+        if v == a or v == b or locked[v]:
             continue
         _push_edge(Q, W, V, version, max_sq, queue, head, floor, a, v)
 
@@ -771,7 +775,6 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     else:
         Q, W = vertex_quadrics(V, F)
     face_alive = np.ones(m, np.bool_)
-    vertex_alive = np.ones(n, np.bool_)
     version = np.zeros(n, np.int64)
     # Vertex v's faces are ref_face[span[v, START]:][:span[v, COUNT]], dead faces included until the next
     # rebuild. 3m references to begin with; the other 3m take the lists that collapses append. int32: a face
@@ -802,7 +805,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
     fan = np.empty((MAX_VALENCE, 4, 3))
     while live > target:
         if head[USED] + QUEUE_MARGIN > cap:
-            _compact_queue(queue, head, vertex_alive, version)
+            _compact_queue(queue, head, version)
             if head[USED] + QUEUE_MARGIN > cap:
                 break
         edge_key, edge_tag = _queue_pop(queue, head)
@@ -811,7 +814,7 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
         stats[STAT_POPS] += 1
         a, b = _key_ends(edge_key)
         tries = edge_tag & TRIES_MASK
-        if not _entry_current(edge_key, edge_tag, vertex_alive, version):
+        if not _entry_current(edge_key, edge_tag, version):
             continue
         qsum = _edge_quadric(Q, a, b)
         x, y, z, e = _placement(qsum, V, a, b)
@@ -866,13 +869,12 @@ def _decimate(vertices, faces, target, max_error, locked, Q_given, W_given):
             _requeue(queue, head, max(penalised, RETRY_FACTOR * cost_now), edge_key, version, a, b, tries, floor)
             continue
         stats[STAT_COLLAPSES] += 1
-        ref_used = _collapse(a, b, x, y, z, shared, V, F, Q, W, face_alive, vertex_alive, version, ref_face, span,
-                             ref_used)
+        ref_used = _collapse(a, b, x, y, z, shared, V, F, Q, W, face_alive, version, ref_face, span, ref_used)
         live -= 2
         err = np.sqrt(e / W[a])
         if err > worst:
             worst = err
-        _requeue_around(a, b, rings, n_a, n_b, vertex_alive, locked, Q, W, V, version, max_sq, queue, head, floor)
+        _requeue_around(a, b, rings, n_a, n_b, locked, Q, W, V, version, max_sq, queue, head, floor)
     stats[STAT_QUEUE_LEFT] = head[QUEUED]
     out_v, out_f, remap, out_q, out_w = _compact_mesh(V, F, Q, W, face_alive, live)
     return out_v, out_f, worst, stats, remap, out_q, out_w
