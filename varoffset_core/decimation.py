@@ -387,6 +387,24 @@ def _fan_face_crosses(P, I, s, V, g0, g1, g2):
 
 
 @njit(cache=True, inline="always")
+def _mean_normal(a, b, V, F, ref_face, span, face_alive):
+    """Area-weighted mean normal (unnormalised) of the live faces around a and b, the faces on the edge (a, b)
+    counted twice: the reference of slivers, whose own normal is mostly noise."""
+    avg_x, avg_y, avg_z = 0.0, 0.0, 0.0
+    for end in range(2):
+        v = a if end == 0 else b
+        for r in range(span[v, START], span[v, START] + span[v, COUNT]):
+            f = ref_face[r]
+            if not face_alive[f]:
+                continue
+            ox, oy, oz = _face_normal(V, F, f)
+            avg_x += ox
+            avg_y += oy
+            avg_z += oz
+    return avg_x, avg_y, avg_z
+
+
+@njit(cache=True, inline="always")
 def _fan_check(x, y, z, a, b, V, F, ref_face, span, face_alive, rings, n_a, n_b, max_error, fan_ids, fan):
     """Shape checks of moving a and b to (x, y, z) mm: returns (first failure, worst new quality).
 
@@ -399,20 +417,8 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, span, face_alive, rings, n_a, n_b,
     n_fan = 0
     folded = False
     worst_quality = 1.0
-    # The area-weighted mean normal around the edge (the faces on it counted twice): the reference of
-    # slivers, whose own normal is mostly noise.
-    avg_x, avg_y, avg_z = 0.0, 0.0, 0.0
-    for end in range(2):
-        v = a if end == 0 else b
-        for r in range(span[v, START], span[v, START] + span[v, COUNT]):
-            f = ref_face[r]
-            if not face_alive[f]:
-                continue
-            ox, oy, oz = _face_normal(V, F, f)
-            avg_x += ox
-            avg_y += oy
-            avg_z += oz
-    avg_len = np.sqrt(avg_x * avg_x + avg_y * avg_y + avg_z * avg_z)
+    # the mean normal around the edge, found when the first sliver needs it (-1: not yet)
+    avg_x, avg_y, avg_z, avg_len = 0.0, 0.0, 0.0, -1.0
     for end in range(2):
         v = a if end == 0 else b
         other = b if end == 0 else a
@@ -443,6 +449,9 @@ def _fan_check(x, y, z, a, b, V, F, ref_face, span, face_alive, rings, n_a, n_b,
                 return STAT_OFF_PLANE, worst_quality
             old_quality = _tri_quality(q0x, q0y, q0z, q1x, q1y, q1z, q2x, q2y, q2z, lo)
             if old_quality < SLIVER_QUALITY:
+                if avg_len < 0.0:
+                    avg_x, avg_y, avg_z = _mean_normal(a, b, V, F, ref_face, span, face_alive)
+                    avg_len = np.sqrt(avg_x * avg_x + avg_y * avg_y + avg_z * avg_z)
                 reference = (avg_x * nx + avg_y * ny + avg_z * nz) < FLIP_COS * avg_len * ln
             else:
                 reference = (ox * nx + oy * ny + oz * nz) < FLIP_COS * lo * ln
