@@ -579,10 +579,11 @@ def _collect_ring(v, other, F, ref_face, span, face_alive, rings, end, shared):
 def _link_condition(a, b, F, shared, rings, n_a, n_b):
     """Whether collapsing edge (a, b) keeps a closed two-manifold one (Dey et al.'s link condition).
 
-    The rings of a (``rings[0, :n_a]``) and of b (``rings[1, :n_b]``) may share only the opposite corners of the two faces
-    on the edge (``shared[0]``, ``shared[1]``); with a third common neighbour c, the edge from the merged
-    vertex to c would carry the faces of both (ac and bc), four faces on one edge. The merged vertex keeps n_a + n_b - 4 neighbours (each ring
-    holds the other end, and the two opposite corners are counted in both), which must be at least 3.
+    The rings of a (``rings[0, :n_a]``) and of b (``rings[1, :n_b]``) may share only the opposite corners of
+    the two faces on the edge (``shared[0]``, ``shared[1]``); with a third common neighbour c, the edge from the
+    merged vertex to c would carry the faces of both (ac and bc), four faces on one edge. The merged vertex
+    keeps n_a + n_b - 4 neighbours (each ring holds the other end, and the two opposite corners are counted in
+    both), which must be at least 3.
     """
     # the third corner of a face is its corner sum less the two known ones
     opposite0 = F[shared[0], 0] + F[shared[0], 1] + F[shared[0], 2] - a - b
